@@ -1,0 +1,34 @@
+"""ament_python build of vessel_formation: one console entry per executable."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'vessel_formation'
+
+# executable name -> module:function; each lands in lib/vessel_formation/ (setup.cfg)
+EXECUTABLES = {
+    'simulate': 'vessel_formation.cli.simulate:main',
+    'report': 'vessel_formation.cli.report:main',
+    'paper_table': 'vessel_formation.cli.paper_table:main',
+}
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='vessel_formation maintainers',
+    maintainer_email='maintainers@vessel-formation.dev',
+    description='Formation control of surface vessels with finite-time disturbance estimation.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
+    },
+)
