@@ -1,0 +1,374 @@
+"""3-DOF surface-vessel models: M, C(v), D(v), g(eta) and named presets.
+
+The model of vessel i is the paper's (4)-(5) (Xiao, Yang, Huo, IEEE TIE 64(6), 2017)::
+
+    eta_dot = J(psi) nu
+    M nu_dot + C(nu) nu + D(nu) nu + g(eta) = tau + tau_d
+
+with ``eta = [x, y, psi]`` (m, m, rad; world frame) and ``nu = [u, v, r]`` (m/s, m/s, rad/s;
+body frame). ``tau`` and ``tau_d`` are body-frame wrenches [N, N, N*m]. The paper has
+``g = 0`` for every vessel, and so does :class:`VesselModel`.
+
+``C(nu)`` is not configured: it is derived from ``M`` (Fossen's 3-DOF rigid-body plus
+added-mass form for a symmetric ``M``), which reproduces the paper's (33) and (37) exactly.
+``D(nu)`` is an affine-in-|speed| description::
+
+    D(nu) = D0 + |u| D_abs_u + u^2 D_uu + |v| D_abs_v + |r| D_abs_r
+
+which covers the paper's (34) and (38) and the published CyberShip II model.
+
+Presets: ``cybership2`` (the paper's leader as printed, (32)-(35)), ``cybership2_skjetne``
+(the published model it cites) and ``paper_follower`` ((36)-(39)).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from vessel_formation.errors import ConfigError
+from vessel_formation.validate import as_mapping, as_matrix, as_str, check_keys
+
+#: Names of the five damping terms, in the order of the weights (1, |u|, u^2, |v|, |r|).
+DAMPING_TERMS: tuple[str, ...] = ('D0', 'D_abs_u', 'D_uu', 'D_abs_v', 'D_abs_r')
+
+#: Relative tolerance of the symmetry check on M.
+SYMMETRY_RTOL = 1e-9
+
+
+def _zeros33() -> np.ndarray:
+    return np.zeros((3, 3))
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class VesselModel:
+    """Constant parameters of a 3-DOF vessel model, eq. (5), with ``g(eta) = 0``.
+
+    Attributes
+    ----------
+    name:
+        Human-readable model name (the preset name for presets).
+    M:
+        3x3 inertia matrix including added mass [kg, kg*m; kg*m, kg*m^2]; symmetric positive
+        definite (an asymmetry within ``1e-9`` relative is symmetrised away).
+    D0, D_abs_u, D_uu, D_abs_v, D_abs_r:
+        3x3 damping coefficients; ``D(nu) = D0 + |u| D_abs_u + u^2 D_uu + |v| D_abs_v
+        + |r| D_abs_r`` [N*s/m, N*s, N*m*s/rad, ... per row/column unit].
+
+    All arrays are stored as read-only float64 copies. ``M_inv`` is cached. Equality
+    compares the name and every array exactly.
+    """
+
+    name: str
+    M: np.ndarray
+    D0: np.ndarray = field(default_factory=_zeros33)
+    D_abs_u: np.ndarray = field(default_factory=_zeros33)
+    D_uu: np.ndarray = field(default_factory=_zeros33)
+    D_abs_v: np.ndarray = field(default_factory=_zeros33)
+    D_abs_r: np.ndarray = field(default_factory=_zeros33)
+    M_inv: np.ndarray = field(init=False, repr=False)
+    _m: tuple[float, ...] = field(init=False, repr=False)
+    _minv: tuple[float, ...] = field(init=False, repr=False)
+    _dterms: tuple[tuple[int, int, int, float], ...] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ConfigError('name', 'must be a non-empty string', value=self.name)
+        for key in ('M',) + DAMPING_TERMS:
+            raw = getattr(self, key)
+            try:
+                arr = np.array(raw, dtype=float)
+            except (TypeError, ValueError) as err:
+                raise ConfigError(key, 'must be a 3x3 matrix of numbers', value=raw) from err
+            if arr.shape != (3, 3):
+                raise ConfigError(key, f'must be a 3x3 matrix, not shape {arr.shape}',
+                                  value=raw)
+            if not np.all(np.isfinite(arr)):
+                raise ConfigError(key, 'must be finite', value=arr.tolist())
+            object.__setattr__(self, key, arr)
+        M = self.M
+        scale = float(np.max(np.abs(M)))
+        if float(np.max(np.abs(M - M.T))) > SYMMETRY_RTOL * scale:
+            raise ConfigError('M', 'must be symmetric', value=M.tolist())
+        M = 0.5 * (M + M.T)
+        try:
+            np.linalg.cholesky(M)
+        except np.linalg.LinAlgError as err:
+            raise ConfigError('M', 'must be positive definite', value=M.tolist()) from err
+        M_inv = np.linalg.inv(M)
+        M_inv = 0.5 * (M_inv + M_inv.T)
+        object.__setattr__(self, 'M', _frozen(M))
+        object.__setattr__(self, 'M_inv', _frozen(M_inv))
+        for key in DAMPING_TERMS:
+            _frozen(getattr(self, key))
+        # plain-float caches for the fast paths n() and nu_dot()
+        object.__setattr__(self, '_m', tuple(float(x) for x in M.ravel()))
+        object.__setattr__(self, '_minv', tuple(float(x) for x in M_inv.ravel()))
+        terms = []
+        for k, key in enumerate(DAMPING_TERMS):
+            D = getattr(self, key)
+            for i in range(3):
+                for j in range(3):
+                    if D[i, j] != 0.0:
+                        terms.append((i, k, j, float(D[i, j])))
+        object.__setattr__(self, '_dterms', tuple(terms))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, VesselModel):
+            return NotImplemented
+        return self.name == other.name and all(
+            np.array_equal(getattr(self, key), getattr(other, key))
+            for key in ('M',) + DAMPING_TERMS)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    # -- model terms ---------------------------------------------------------------------
+
+    def C(self, nu: np.ndarray) -> np.ndarray:
+        """Coriolis-centripetal matrix C(nu) (3x3) derived from M (eqs. (33), (37)).
+
+        Fossen's 3-DOF form for a symmetric M, with ``a = m21 u + m22 v + m23 r`` and
+        ``b = m11 u + m12 v + m13 r``: ``C = [[0, 0, -a], [0, 0, b], [a, -b, 0]]``. It is
+        skew-symmetric, so ``nu^T C(nu) nu = 0`` (C does no work).
+        """
+        u, v, r = (float(x) for x in nu)
+        m = self._m
+        a = m[3] * u + m[4] * v + m[5] * r
+        b = m[0] * u + m[1] * v + m[2] * r
+        return np.array([[0.0, 0.0, -a], [0.0, 0.0, b], [a, -b, 0.0]])
+
+    def D(self, nu: np.ndarray) -> np.ndarray:
+        """Damping matrix D(nu) (3x3), eqs. (34), (38)."""
+        u, v, r = (float(x) for x in nu)
+        return (self.D0 + abs(u) * self.D_abs_u + (u * u) * self.D_uu
+                + abs(v) * self.D_abs_v + abs(r) * self.D_abs_r)
+
+    def g(self, eta: np.ndarray) -> np.ndarray:
+        """Restoring forces g(eta) [N, N, N*m]: zero, as for every vessel in the paper."""
+        return np.zeros(3)
+
+    def n_floats(self, u: float, v: float, r: float) -> tuple[float, float, float]:
+        """``C(nu) nu + D(nu) nu`` as three plain floats (the allocation-free kernel of n)."""
+        m = self._m
+        a = m[3] * u + m[4] * v + m[5] * r
+        b = m[0] * u + m[1] * v + m[2] * r
+        # C(nu) nu = [-a r, b r, a u - b v]
+        out = [-a * r, b * r, a * u - b * v]
+        w = (1.0, abs(u), u * u, abs(v), abs(r))
+        x = (u, v, r)
+        for i, k, j, c in self._dterms:
+            out[i] += c * w[k] * x[j]
+        return out[0], out[1], out[2]
+
+    def n(self, nu: np.ndarray) -> np.ndarray:
+        """Hydrodynamic part ``n(nu) = C(nu) nu + D(nu) nu`` [N, N, N*m] of eq. (5)."""
+        u, v, r = nu.tolist() if isinstance(nu, np.ndarray) else (float(x) for x in nu)
+        return np.array(self.n_floats(u, v, r))
+
+    def nu_dot_floats(self, u: float, v: float, r: float, f1: float, f2: float,
+                      f3: float) -> tuple[float, float, float]:
+        """``M^-1 (f - n(nu))`` as plain floats, with f the total body wrench (g = 0)."""
+        n1, n2, n3 = self.n_floats(u, v, r)
+        e1, e2, e3 = f1 - n1, f2 - n2, f3 - n3
+        q = self._minv
+        return (q[0] * e1 + q[1] * e2 + q[2] * e3,
+                q[3] * e1 + q[4] * e2 + q[5] * e3,
+                q[6] * e1 + q[7] * e2 + q[8] * e3)
+
+    def nu_dot(self, eta: np.ndarray, nu: np.ndarray, tau_total: np.ndarray) -> np.ndarray:
+        """Body acceleration ``M^-1 (tau_total - n(nu) - g(eta))``, eq. (5).
+
+        ``tau_total = tau + tau_d`` [N, N, N*m], body frame. Returns [m/s^2, m/s^2, rad/s^2].
+        """
+        u, v, r = (float(x) for x in nu)
+        f1, f2, f3 = (float(x) for x in tau_total)
+        return np.array(self.nu_dot_floats(u, v, r, f1, f2, f3))
+
+    def kinetic_energy(self, nu: np.ndarray) -> float:
+        """Kinetic energy ``0.5 nu^T M nu`` [J]."""
+        nu = np.asarray(nu, dtype=float)
+        return 0.5 * float(nu @ self.M @ nu)
+
+
+# -- presets ------------------------------------------------------------------------------
+
+def _cybership2_paper() -> VesselModel:
+    """The paper's leader (CyberShip II) exactly as printed, eqs. (32)-(35)."""
+    return VesselModel(
+        name='cybership2',
+        M=np.array([[25.8, 0.0, 0.0], [0.0, 24.6612, 1.0948], [0.0, 1.0948, 2.76]]),
+        D0=np.array([[0.7225, 0.0, 0.0], [0.0, 0.8612, -0.1079], [0.0, -0.1052, 1.9]]),
+        D_abs_u=np.array([[1.3274, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        D_uu=np.array([[5.8664, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        D_abs_v=np.array([[0.0, 0.0, 0.0], [0.0, 36.2823, 0.845], [0.0, -5.0437, -0.08]]),
+        D_abs_r=np.array([[0.0, 0.0, 0.0], [0.0, 8.05, 3.45], [0.0, -0.13, 0.75]]),
+    )
+
+
+def _cybership2_skjetne() -> VesselModel:
+    """CyberShip II as published by Skjetne, Smogeli and Fossen, MIC 25(1), 2004.
+
+    Rigid body m = 23.8 kg, x_g = 0.046 m, I_z = 1.76 kg*m^2; added mass X_udot = -2,
+    Y_vdot = -10, Y_rdot = 0, N_vdot = 0, N_rdot = -1, hence
+    ``M = [[25.8, 0, 0], [0, 33.8, 1.0948], [0, 1.0948, 2.76]]``. The paper's
+    ``m22 = 24.6612`` looks like 23.8 + 0.8612 (the mass plus a damping coefficient): a typo
+    that spread through the formation literature; ``cybership2`` keeps it as printed.
+
+    Damping (hydrodynamic derivatives X_u = -0.72253, X_|u|u = -1.32742,
+    X_uuu = -5.86643, Y_v = -0.88965, Y_|v|v = -36.47287, Y_|r|v = -0.805, Y_r = -7.250,
+    Y_|v|r = -0.845, Y_|r|r = -3.450, N_v = 0.03130, N_|v|v = 3.95645, N_|r|v = 0.130,
+    N_r = -1.900, N_|v|r = 0.080, N_|r|r = -0.750)::
+
+        d11 = -X_u - X_|u|u |u| - X_uuu u^2
+        d22 = -Y_v - Y_|v|v |v| - Y_|r|v |r|     d23 = -Y_r - Y_|v|r |v| - Y_|r|r |r|
+        d32 = -N_v - N_|v|v |v| - N_|r|v |r|     d33 = -N_r - N_|v|r |v| - N_|r|r |r|
+
+    Caution, kept on purpose: this published D is NOT dissipative at low speed. With
+    d23 = 7.25 against d22 = 0.89 and d33 = 1.9 near rest, ``nu^T D(nu) nu < 0`` for
+    some sway/yaw directions with opposite signs of v and r (found for |v| up to about
+    0.16 m/s and |r| up to about 0.36 rad/s; e.g. nu = [0, 0.05, -0.05] gives about
+    -0.0064 W). test_models.py documents this; do not "fix" the preset.
+    """
+    X_u, X_uu, X_uuu = -0.72253, -1.32742, -5.86643
+    Y_v, Y_vv, Y_rv, Y_r, Y_vr, Y_rr = -0.88965, -36.47287, -0.805, -7.250, -0.845, -3.450
+    N_v, N_vv, N_rv, N_r, N_vr, N_rr = 0.03130, 3.95645, 0.130, -1.900, 0.080, -0.750
+    m, xg, Iz = 23.8, 0.046, 1.76
+    X_udot, Y_vdot, Y_rdot, N_vdot, N_rdot = -2.0, -10.0, 0.0, 0.0, -1.0
+    M = np.array([[m - X_udot, 0.0, 0.0],
+                  [0.0, m - Y_vdot, m * xg - Y_rdot],
+                  [0.0, m * xg - N_vdot, Iz - N_rdot]])
+    return VesselModel(
+        name='cybership2_skjetne',
+        M=M,
+        D0=np.array([[-X_u, 0.0, 0.0], [0.0, -Y_v, -Y_r], [0.0, -N_v, -N_r]]),
+        D_abs_u=np.array([[-X_uu, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        D_uu=np.array([[-X_uuu, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        D_abs_v=np.array([[0.0, 0.0, 0.0], [0.0, -Y_vv, -Y_vr], [0.0, -N_vv, -N_vr]]),
+        D_abs_r=np.array([[0.0, 0.0, 0.0], [0.0, -Y_rv, -Y_rr], [0.0, -N_rv, -N_rr]]),
+    )
+
+
+def _paper_follower() -> VesselModel:
+    """The paper's followers 2 and 3, eqs. (36)-(39): M = diag(15, 22, 2.5), D = diag(25,
+    25, 15) constant; the derived C is (37): [[0, 0, -22 v], [0, 0, 15 u], [22 v, -15 u, 0]].
+    """
+    return VesselModel(name='paper_follower', M=np.diag([15.0, 22.0, 2.5]),
+                       D0=np.diag([25.0, 25.0, 15.0]))
+
+
+#: Named models; see each builder's docstring for sources.
+PRESETS: dict[str, VesselModel] = {
+    model.name: model
+    for model in (_cybership2_paper(), _cybership2_skjetne(), _paper_follower())
+}
+
+
+def preset(name: str, *, field: str = 'model', source: str | None = None) -> VesselModel:
+    """Return the preset ``name``; ConfigError listing the valid names otherwise."""
+    if not isinstance(name, str) or name not in PRESETS:
+        raise ConfigError(field, f'unknown model preset; expected one of {sorted(PRESETS)}',
+                          value=name, source=source)
+    return PRESETS[name]
+
+
+# -- configuration ------------------------------------------------------------------------
+
+def _prefixed(err: ConfigError, field: str, source: str | None,
+              note: str = '') -> ConfigError:
+    """Re-root an error raised with a relative field name under ``field``."""
+    kwargs: dict[str, Any] = {'source': err.source or source}
+    if err.value is not None:
+        kwargs['value'] = err.value
+    name = f'{field}.{err.field}' if field else err.field
+    return ConfigError(name, err.problem + note, **kwargs)
+
+
+def _model_from_mapping(cfg: Mapping[str, Any], field: str, default_name: str) -> VesselModel:
+    check_keys(cfg, field, required=('M', 'D0'),
+               optional=('name',) + DAMPING_TERMS[1:])
+    prefix = f'{field}.' if field else ''
+    name = as_str(cfg.get('name', default_name), prefix + 'name')
+    arrays = {key: as_matrix(cfg[key], prefix + key) for key in ('M',) + DAMPING_TERMS
+              if key in cfg}
+    try:
+        return VesselModel(name=name, **arrays)
+    except ConfigError as err:
+        raise _prefixed(err, field, None) from err
+
+
+def _load_model_file(path_value: Any, field: str, source: str | None) -> VesselModel:
+    file_field = f'{field}.file'
+    text = as_str(path_value, file_field)
+    path = Path(text).expanduser()
+    if not path.is_absolute() and source is not None:
+        path = Path(source).parent / path
+    try:
+        with open(path, encoding='utf-8') as stream:
+            data = yaml.safe_load(stream)
+    except OSError as err:
+        raise ConfigError(file_field, f'cannot read model file: {err.strerror}',
+                          value=str(path), source=source) from err
+    except yaml.YAMLError as err:
+        raise ConfigError(file_field, f'model file is not valid (safe) YAML: {err}',
+                          value=str(path), source=source) from err
+    note = f' (model file referenced by {file_field})'
+    if not isinstance(data, Mapping):
+        raise ConfigError('<top level>', 'model file must contain a mapping' + note,
+                          value=data, source=str(path))
+    try:
+        return _model_from_mapping(data, '', path.stem)
+    except ConfigError as err:
+        raise _prefixed(err, '', str(path), note) from err
+
+
+def model_from_config(cfg: Any, *, field: str = 'model',
+                      source: str | None = None) -> VesselModel:
+    """Build a :class:`VesselModel` from scenario configuration.
+
+    Accepted forms:
+
+    - ``'cybership2'`` or ``{preset: cybership2}``: a preset name (see :data:`PRESETS`);
+    - ``{file: path/to/model.yaml}``: a YAML model file (read with ``yaml.safe_load``; a
+      relative path is resolved against the directory of ``source``, else the working
+      directory). Errors inside it name the model file;
+    - an inline mapping ``{name?, M, D0, D_abs_u?, D_uu?, D_abs_v?, D_abs_r?}`` of 3x3
+      nested lists; missing damping terms are zero.
+
+    ``field`` is the dotted path of ``cfg`` (e.g. ``vessels.vessel_2.model``), used in every
+    :class:`ConfigError`; ``source`` is the file ``cfg`` came from.
+    """
+    try:
+        if isinstance(cfg, str):
+            return preset(cfg, field=field, source=source)
+        cfg = as_mapping(cfg, field)
+        if 'preset' in cfg:
+            check_keys(cfg, field, required=('preset',))
+            return preset(cfg['preset'], field=f'{field}.preset', source=source)
+        if 'file' in cfg:
+            check_keys(cfg, field, required=('file',))
+            return _load_model_file(cfg['file'], field, source)
+        return _model_from_mapping(cfg, field, 'custom')
+    except ConfigError as err:
+        if source and not err.source:
+            raise err.with_source(source) from err
+        raise
+
+
+def model_to_config(model: VesselModel) -> dict[str, Any]:
+    """Plain-YAML description of ``model`` (all six matrices as nested lists).
+
+    ``model_from_config(model_to_config(m)) == m``.
+    """
+    out: dict[str, Any] = {'name': model.name, 'M': model.M.tolist()}
+    for key in DAMPING_TERMS:
+        out[key] = getattr(model, key).tolist()
+    return out

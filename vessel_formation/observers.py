@@ -1,0 +1,511 @@
+"""Disturbance observers: the paper's TSMO and nonlinear laws, and the ECDO/FTDO comparators.
+
+Every observer is a discrete-time update ``(stamp, nu, mean applied wrench) -> estimate`` that
+is stable at any sample rate. All of them share one measurement, computed once per interval
+from the vessel model (5), ``M nu_dot + n(nu) + g(eta) = tau + tau_d``::
+
+    h * d_bar_k = M (nu_k - nu_{k-1}) - h * tau_k + h * (n(nu_{k-1}) + n(nu_k)) / 2
+
+``d_bar_k`` is the disturbance averaged over the interval (t_{k-1}, t_k] (exact up to the
+trapezoidal quadrature of ``n``); ``tau_k`` is the mean wrench applied over that interval,
+which for a zero-order-held command is the command stamped t_{k-1}.
+
+TSMO family (paper (12), (19), (30), (31)). With Pi = nu - chi and
+``M chi_dot = tau_hat + tau - n(nu) - g(eta)`` the observer error obeys
+``M Pi_dot = tau_d - f(Pi)``, tau_hat = f(Pi). The update is backward Euler in Pi::
+
+    M Pi_k + h f(Pi_k) = M Pi_{k-1} + h d_bar_k,      tau_hat_k = d_bar_k - M (Pi_k - Pi_{k-1}) / h
+
+f is the gradient of a convex function, so the implicit step has exactly one solution for every
+h > 0: it is found by a damped Newton method (smooth laws) or exact coordinate descent (sign
+laws, where f is set-valued at Pi_j = 0 and the implicit step is chattering-free). Explicit Euler
+would be unstable: the smooth law has a local gain ke2/eps = 1e5 N per m/s.
+
+ECDO is discretised exactly for a disturbance held over the interval; FTDO (super-twisting,
+Levant's differentiator) implicitly, in closed form.
+
+Lag compensation: an interval estimate refers to the interval's midpoint, half a step behind
+its stamp. With ``lag_compensation`` on (default) the published estimate is extrapolated
+linearly from the last two interval estimates to the stamp t_k; off, the raw interval
+estimate is published. Both keep the stamp t_k.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from enum import Enum
+from typing import Any, Protocol
+
+import numpy as np
+
+from vessel_formation.errors import ConfigError
+from vessel_formation.validate import as_bool, as_float, as_int, as_mapping, check_keys
+
+
+class ObserverMethod(str, Enum):
+    """Observer names as used in scenario files, parameters and on the command line."""
+
+    NONLINEAR_SIGN = 'nonlinear_sign'   # (12)  ke1 Pi + ke2 sgn(Pi)
+    TSMO_SIGN = 'tsmo_sign'             # (19)  ... + ke3 Pi^(p/q)
+    NONLINEAR = 'nonlinear'             # (30)  ke1 Pi + ke2 Pi/(||Pi|| + eps)
+    TSMO = 'tsmo'                       # (31)  ... + ke3 Pi^(p/q)
+    ECDO = 'ecdo'                       # exponentially convergent DO (DESIGN.md section 4)
+    FTDO = 'ftdo'                       # finite-time DO, super-twisting (DESIGN.md section 4)
+
+
+OBSERVER_NAMES: tuple[str, ...] = tuple(m.value for m in ObserverMethod)
+
+
+def parse_method(name: Any, field: str = 'observer.method') -> ObserverMethod:
+    """Map a name to an :class:`ObserverMethod`, listing the valid names on failure."""
+    try:
+        return ObserverMethod(name)
+    except ValueError:
+        raise ConfigError(field, f'unknown observer; expected one of {list(OBSERVER_NAMES)}',
+                          value=name) from None
+
+
+class Model(Protocol):
+    """What an observer needs of a vessel model (see :mod:`vessel_formation.models`)."""
+
+    M: np.ndarray
+    M_inv: np.ndarray
+
+    def n(self, nu: np.ndarray) -> np.ndarray: ...
+
+
+# ---------------------------------------------------------------------------------- gains
+
+@dataclass(frozen=True)
+class TsmoGains:
+    """Gains of the TSMO family; defaults are the paper's Section IV-A values.
+
+    ke1 [N per m/s], ke2 [N], ke3 [N per (m/s)^(p/q)], p < q odd positive integers,
+    eps [m/s] the boundary-layer width of the smooth laws (30)/(31).
+    """
+
+    ke1: float = 275.0
+    ke2: float = 100.25
+    ke3: float = 0.25
+    p: int = 97
+    q: int = 101
+    eps: float = 0.001
+
+    def __post_init__(self) -> None:
+        as_float(self.ke1, 'ke1', min_value=0.0, strict_min=True)
+        as_float(self.ke2, 'ke2', min_value=0.0)
+        as_float(self.ke3, 'ke3', min_value=0.0)
+        as_float(self.eps, 'eps', min_value=0.0, strict_min=True)
+        p = as_int(self.p, 'p', min_value=1)
+        q = as_int(self.q, 'q', min_value=1)
+        if p % 2 == 0:
+            raise ConfigError('p', 'must be an odd positive integer', value=p)
+        if q % 2 == 0:
+            raise ConfigError('q', 'must be an odd positive integer', value=q)
+        if p >= q:
+            raise ConfigError('p', f'must be smaller than q = {q}', value=p)
+
+    @property
+    def alpha(self) -> float:
+        """The exponent p/q of the terminal term."""
+        return self.p / self.q
+
+
+@dataclass(frozen=True)
+class EcdoGains:
+    """ECDO gain k0 [1/s]: the estimate is a first-order filter of tau_d with time constant 1/k0."""
+
+    k0: float = 20.0
+
+    def __post_init__(self) -> None:
+        as_float(self.k0, 'k0', min_value=0.0, strict_min=True)
+
+
+@dataclass(frozen=True)
+class FtdoGains:
+    """FTDO (first-order super-twisting) gains: L [N/s] bounds |d tau_d/dt| per axis."""
+
+    L: float = 1.0
+    lambda0: float = 1.5
+    lambda1: float = 1.1
+
+    def __post_init__(self) -> None:
+        as_float(self.L, 'L', min_value=0.0, strict_min=True)
+        as_float(self.lambda0, 'lambda0', min_value=0.0, strict_min=True)
+        as_float(self.lambda1, 'lambda1', min_value=0.0, strict_min=True)
+
+
+GAINS_CLASS: dict[ObserverMethod, type] = {
+    ObserverMethod.NONLINEAR_SIGN: TsmoGains,
+    ObserverMethod.TSMO_SIGN: TsmoGains,
+    ObserverMethod.NONLINEAR: TsmoGains,
+    ObserverMethod.TSMO: TsmoGains,
+    ObserverMethod.ECDO: EcdoGains,
+    ObserverMethod.FTDO: FtdoGains,
+}
+
+
+def gains_from_config(method: ObserverMethod, cfg: Mapping[str, Any] | None,
+                      field: str = 'observer') -> Any:
+    """Build the gains of ``method`` from a mapping; missing gains take the defaults."""
+    cls = GAINS_CLASS[method]
+    cfg = {} if cfg is None else as_mapping(cfg, field)
+    names = [f.name for f in fields(cls)]
+    check_keys(cfg, field, optional=names)
+    try:
+        return cls(**cfg)
+    except ConfigError as err:
+        raise ConfigError(f'{field}.{err.field}', err.problem,
+                          **({'value': err.value} if err.value is not None else {})) from err
+
+
+def gains_to_config(gains: Any) -> dict[str, Any]:
+    """Plain-dict form of a gains dataclass (for writing scenarios and reports)."""
+    return {f.name: getattr(gains, f.name) for f in fields(gains)}
+
+
+# ------------------------------------------------------------------------- observer core
+
+class DisturbanceObserver:
+    """Base class: turns samples into interval measurements d_bar and publishes estimates.
+
+    Subclasses implement :meth:`_step` (one interval, returning the raw interval estimate)
+    and :meth:`_reset_state`.
+    """
+
+    method: ObserverMethod
+
+    def __init__(self, model: Model, *, lag_compensation: bool = True) -> None:
+        self.model = model
+        self.lag_compensation = as_bool(lag_compensation, 'lag_compensation')
+        self.reset()
+
+    # --- public interface
+    def reset(self) -> None:
+        """Forget every sample; the next :meth:`update` starts the observer (chi(0) = nu(0))."""
+        self._t: float | None = None
+        self._nu: np.ndarray | None = None
+        self._n: np.ndarray | None = None
+        self._raw = np.zeros(3)
+        self._h_raw: float | None = None     # length of the interval of the last raw estimate
+        self._estimate = np.zeros(3)
+        self._reset_state()
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """The last published estimate [N, N, N m] (body frame)."""
+        return self._estimate.copy()
+
+    @property
+    def started(self) -> bool:
+        """True once the first sample has been taken."""
+        return self._t is not None
+
+    def update(self, stamp_s: float, nu: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Take the sample ``nu`` at ``stamp_s`` and return the estimate stamped there.
+
+        ``tau`` is the mean control wrench applied over (t_prev, stamp_s] (ignored on the first
+        sample). A repeated stamp returns the previous estimate unchanged; an older stamp or a
+        non-finite input raises ``ValueError`` and leaves the observer's state untouched.
+        """
+        nu = np.asarray(nu, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        if nu.shape != (3,) or tau.shape != (3,):
+            raise ValueError(f'nu and tau must have shape (3,), got {nu.shape} and {tau.shape}')
+        if not (math.isfinite(stamp_s) and np.all(np.isfinite(nu))):
+            raise ValueError(f'non-finite sample rejected: stamp={stamp_s!r}, nu={nu.tolist()}')
+        n_k = self.model.n(nu)
+        if self._t is None:
+            self._t, self._nu, self._n = float(stamp_s), nu.copy(), n_k
+            return self.estimate
+        h = float(stamp_s) - self._t
+        if h == 0.0:
+            return self.estimate
+        if h < 0.0:
+            raise ValueError(f'stamp {stamp_s!r} s is older than the last one {self._t!r} s')
+        if not np.all(np.isfinite(tau)):
+            raise ValueError(f'non-finite wrench rejected: tau={tau.tolist()}')
+        d_bar = (self.model.M @ (nu - self._nu)) / h - tau + 0.5 * (self._n + n_k)
+        raw = self._step(h, d_bar)
+        estimate = raw
+        if self.lag_compensation and self._h_raw is not None:
+            # the raw estimates refer to interval midpoints: extrapolate to the stamp t_k
+            slope = (raw - self._raw) / (0.5 * (h + self._h_raw))
+            estimate = raw + 0.5 * h * slope
+        self._t, self._nu, self._n = float(stamp_s), nu.copy(), n_k
+        self._raw, self._h_raw, self._estimate = raw, h, estimate
+        return self.estimate
+
+    # --- subclass hooks
+    def _reset_state(self) -> None:
+        raise NotImplementedError
+
+    def _step(self, h: float, d_bar: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class TsmoFamilyObserver(DisturbanceObserver):
+    """The paper's observers (12), (19), (30), (31): tau_hat = f(Pi), Pi = nu - chi.
+
+    ``smooth`` selects Pi/(||Pi|| + eps) (30)/(31) instead of sgn(Pi) (12)/(19);
+    ``terminal`` adds the ke3 Pi^(p/q) term (TSMO) to the nonlinear law.
+    """
+
+    def __init__(self, model: Model, gains: TsmoGains | None = None, *, smooth: bool,
+                 terminal: bool, lag_compensation: bool = True) -> None:
+        self.gains = gains if gains is not None else TsmoGains()
+        self.smooth = smooth
+        self.terminal = terminal
+        self.method = {(False, False): ObserverMethod.NONLINEAR_SIGN,
+                       (False, True): ObserverMethod.TSMO_SIGN,
+                       (True, False): ObserverMethod.NONLINEAR,
+                       (True, True): ObserverMethod.TSMO}[(smooth, terminal)]
+        self._ke3 = self.gains.ke3 if terminal else 0.0
+        self._m = tuple(float(x) for x in np.asarray(model.M, dtype=float).ravel())
+        super().__init__(model, lag_compensation=lag_compensation)
+
+    def _reset_state(self) -> None:
+        self.Pi = np.zeros(3)   # chi(0) = nu(0)
+
+    def set_initial_error(self, Pi0: np.ndarray) -> None:
+        """Start from chi(0) = nu(0) - Pi0 instead of chi(0) = nu(0) (finite-time studies)."""
+        self.Pi = np.array(Pi0, dtype=float)
+
+    @property
+    def chi(self) -> np.ndarray | None:
+        """The observer state chi = nu - Pi [m/s, m/s, rad/s] (None before the first sample)."""
+        return None if self._nu is None else self._nu - self.Pi
+
+    def f(self, Pi: np.ndarray) -> np.ndarray:
+        """The estimation law tau_hat = f(Pi) (sgn(0) = 0 for the sign laws)."""
+        g = self.gains
+        out = g.ke1 * Pi
+        if self.smooth:
+            out = out + g.ke2 * Pi / (np.linalg.norm(Pi) + g.eps)
+        else:
+            out = out + g.ke2 * np.sign(Pi)
+        if self._ke3:
+            out = out + self._ke3 * np.abs(Pi) ** g.alpha * np.sign(Pi)
+        return out
+
+    def _step(self, h: float, d_bar: np.ndarray) -> np.ndarray:
+        M = self.model.M
+        b = M @ self.Pi + h * d_bar
+        if self.smooth:
+            Pi = self._solve_smooth(h, b, self.Pi)
+        else:
+            Pi = self._solve_sign(h, b, self.Pi)
+        tau_hat = (b - M @ Pi) / h
+        self.Pi = Pi
+        return tau_hat
+
+    # The implicit step is the minimiser of a strictly convex potential whose gradient is
+    # M Pi + h f(Pi) - b; it is found by Newton's method with an Armijo line search, written
+    # in scalar arithmetic because it runs once per vessel and sample.
+    def _potential(self, h: float, b: tuple[float, ...], p: tuple[float, ...]) -> float:
+        g = self.gains
+        m = self._m
+        p1, p2, p3 = p
+        nrm = math.sqrt(p1 * p1 + p2 * p2 + p3 * p3)
+        quad = (m[0] * p1 * p1 + m[4] * p2 * p2 + m[8] * p3 * p3
+                + 2.0 * (m[1] * p1 * p2 + m[2] * p1 * p3 + m[5] * p2 * p3))
+        val = 0.5 * quad - (b[0] * p1 + b[1] * p2 + b[2] * p3) + 0.5 * h * g.ke1 * nrm * nrm
+        val += h * g.ke2 * (nrm - g.eps * math.log1p(nrm / g.eps))
+        if self._ke3:
+            a1 = 1.0 + g.alpha
+            val += h * self._ke3 * (abs(p1) ** a1 + abs(p2) ** a1 + abs(p3) ** a1) / a1
+        return val
+
+    def _solve_smooth(self, h: float, b_vec: np.ndarray, Pi0: np.ndarray) -> np.ndarray:
+        g = self.gains
+        m = self._m
+        b = tuple(float(x) for x in b_vec)
+        p = [float(x) for x in Pi0]
+        scale = max(abs(b[0]), abs(b[1]), abs(b[2])) + 1e-300
+        hk1, hk2, hk3, eps, alpha = h * g.ke1, h * g.ke2, h * self._ke3, g.eps, g.alpha
+        floor = 1e-12 * (scale + 1.0)
+        for _ in range(100):
+            p1, p2, p3 = p
+            nrm = math.sqrt(p1 * p1 + p2 * p2 + p3 * p3)
+            w = hk2 / (nrm + eps)
+            f = [hk1 * x + w * x for x in p]
+            if hk3:
+                f = [fi + hk3 * math.copysign(abs(x) ** alpha, x) for fi, x in zip(f, p)]
+            grad = [m[0] * p1 + m[1] * p2 + m[2] * p3 + f[0] - b[0],
+                    m[3] * p1 + m[4] * p2 + m[5] * p3 + f[1] - b[1],
+                    m[6] * p1 + m[7] * p2 + m[8] * p3 + f[2] - b[2]]
+            if max(abs(grad[0]), abs(grad[1]), abs(grad[2])) <= 1e-15 * scale:
+                break
+            # Hessian: M + h ke1 I + h ke2 (I/(n+eps) - p p^T/(n (n+eps)^2)) + h ke3 diag(...)
+            # (the ke3 curvature is capped where |Pi_j| -> 0; any SPD matrix gives a descent
+            # direction and the line search keeps the iteration convergent)
+            c = hk2 / (nrm * (nrm + eps) ** 2) if nrm > 0.0 else 0.0
+            d = [m[0] + hk1 + w, m[4] + hk1 + w, m[8] + hk1 + w]
+            if hk3:
+                d = [di + hk3 * alpha * max(abs(x), floor) ** (alpha - 1.0)
+                     for di, x in zip(d, p)]
+            H11, H22, H33 = d[0] - c * p1 * p1, d[1] - c * p2 * p2, d[2] - c * p3 * p3
+            H12, H13, H23 = m[1] - c * p1 * p2, m[2] - c * p1 * p3, m[5] - c * p2 * p3
+            # Cholesky solve of H s = -grad
+            l11 = math.sqrt(H11)
+            l21, l31 = H12 / l11, H13 / l11
+            l22 = math.sqrt(H22 - l21 * l21)
+            l32 = (H23 - l31 * l21) / l22
+            l33 = math.sqrt(H33 - l31 * l31 - l32 * l32)
+            y1 = -grad[0] / l11
+            y2 = (-grad[1] - l21 * y1) / l22
+            y3 = (-grad[2] - l31 * y1 - l32 * y2) / l33
+            s3 = y3 / l33
+            s2 = (y2 - l32 * s3) / l22
+            s1 = (y1 - l21 * s2 - l31 * s3) / l11
+            phi0 = self._potential(h, b, (p1, p2, p3))
+            slope = grad[0] * s1 + grad[1] * s2 + grad[2] * s3
+            t = 1.0
+            while t > 1e-12:
+                trial = (p1 + t * s1, p2 + t * s2, p3 + t * s3)
+                if self._potential(h, b, trial) <= phi0 + 1e-4 * t * slope:
+                    break
+                t *= 0.5
+            new = [p1 + t * s1, p2 + t * s2, p3 + t * s3]
+            big = max(abs(p1), abs(p2), abs(p3))
+            done = max(abs(new[0] - p1), abs(new[1] - p2), abs(new[2] - p3)) <= 1e-16 * (1 + big)
+            p = new
+            if done:
+                break
+        return np.array(p)
+
+    def _solve_sign(self, h: float, b: np.ndarray, Pi0: np.ndarray) -> np.ndarray:
+        """Exact cyclic coordinate descent for the nonsmooth (sign-law) implicit step."""
+        g = self.gains
+        M = self.model.M
+        Pi = Pi0.copy()
+        thresh = h * g.ke2
+        k3 = h * self._ke3
+        for _ in range(200):
+            change = 0.0
+            for j in range(3):
+                a = M[j, j] + h * g.ke1
+                c = float(M[j] @ Pi) - M[j, j] * Pi[j] - b[j]
+                r = abs(c) - thresh
+                if r <= 0.0:
+                    x = 0.0
+                else:
+                    y = r / a                      # solve a y + k3 y^alpha = r, y > 0
+                    if k3:
+                        for _ in range(100):
+                            gy = a * y + k3 * y ** g.alpha - r
+                            dy = gy / (a + k3 * g.alpha * y ** (g.alpha - 1.0))
+                            y_new = y - dy
+                            if y_new <= 0.0:
+                                y_new = 0.5 * y
+                            if abs(y_new - y) <= 1e-17 * (1.0 + y):
+                                y = y_new
+                                break
+                            y = y_new
+                    x = -math.copysign(y, c)
+                change = max(change, abs(x - Pi[j]))
+                Pi[j] = x
+            if change <= 1e-17 * (1.0 + float(np.max(np.abs(Pi)))):
+                break
+        return Pi
+
+
+class EcdoObserver(DisturbanceObserver):
+    """Exponentially convergent DO: tau_hat = z + k0 M nu, z_dot = -k0 z - k0 (k0 M nu + F).
+
+    Its estimate obeys tau_hat_dot = k0 (tau_d - tau_hat); discretised exactly for a
+    disturbance equal to d_bar over the interval.
+    """
+
+    method = ObserverMethod.ECDO
+
+    def __init__(self, model: Model, gains: EcdoGains | None = None, *,
+                 lag_compensation: bool = True) -> None:
+        self.gains = gains if gains is not None else EcdoGains()
+        super().__init__(model, lag_compensation=lag_compensation)
+
+    def _reset_state(self) -> None:
+        self._tau_hat = np.zeros(3)
+
+    def _step(self, h: float, d_bar: np.ndarray) -> np.ndarray:
+        a = math.exp(-self.gains.k0 * h)
+        self._tau_hat = a * self._tau_hat + (1.0 - a) * d_bar
+        return self._tau_hat.copy()
+
+
+class FtdoObserver(DisturbanceObserver):
+    """Finite-time DO on Levant's first-order robust differentiator (super-twisting).
+
+    With sigma = M nu and s = z0 - sigma: s_dot = z1 - lambda0 L^(1/2) |s|^(1/2) sgn(s) - tau_d,
+    z1_dot = -lambda1 L sgn(s), tau_hat = z1 (element-wise). Exact after finite time when
+    |d tau_d/dt| <= L. The update is the implicit (backward) Euler step, solved in closed form.
+    """
+
+    method = ObserverMethod.FTDO
+
+    def __init__(self, model: Model, gains: FtdoGains | None = None, *,
+                 lag_compensation: bool = True) -> None:
+        self.gains = gains if gains is not None else FtdoGains()
+        super().__init__(model, lag_compensation=lag_compensation)
+
+    def _reset_state(self) -> None:
+        self._s = np.zeros(3)
+        self._z1 = np.zeros(3)
+
+    def _step(self, h: float, d_bar: np.ndarray) -> np.ndarray:
+        g = self.gains
+        k0 = h * g.lambda0 * math.sqrt(g.L)
+        k1 = h * h * g.lambda1 * g.L
+        beta = self._s + h * self._z1 - h * d_bar
+        s_new = np.zeros(3)
+        zeta = np.empty(3)
+        for j in range(3):
+            bj = float(beta[j])
+            if abs(bj) <= k1:
+                zeta[j] = bj / k1
+            else:
+                rest = abs(bj) - k1                 # x^2 + k0 x = rest, x = sqrt(|s|)
+                x = 2.0 * rest / (k0 + math.sqrt(k0 * k0 + 4.0 * rest))
+                s_new[j] = math.copysign(x * x, bj)
+                zeta[j] = math.copysign(1.0, bj)
+        self._s = s_new
+        self._z1 = self._z1 - (k1 / h) * zeta
+        return self._z1.copy()
+
+
+def make_observer(method: ObserverMethod | str, model: Model, gains: Any = None, *,
+                  lag_compensation: bool = True) -> DisturbanceObserver:
+    """Registry entry point: build the observer called ``method`` for ``model``."""
+    method = parse_method(method.value if isinstance(method, ObserverMethod) else method)
+    if gains is None or isinstance(gains, Mapping):
+        gains = gains_from_config(method, gains)
+    if not isinstance(gains, GAINS_CLASS[method]):
+        raise ConfigError('observer', f'gains of type {type(gains).__name__} do not fit '
+                          f'observer {method.value!r}')
+    if method is ObserverMethod.ECDO:
+        return EcdoObserver(model, gains, lag_compensation=lag_compensation)
+    if method is ObserverMethod.FTDO:
+        return FtdoObserver(model, gains, lag_compensation=lag_compensation)
+    smooth = method in (ObserverMethod.NONLINEAR, ObserverMethod.TSMO)
+    terminal = method in (ObserverMethod.TSMO_SIGN, ObserverMethod.TSMO)
+    return TsmoFamilyObserver(model, gains, smooth=smooth, terminal=terminal,
+                              lag_compensation=lag_compensation)
+
+
+def tsmo_settling_bound(M: np.ndarray, gains: TsmoGains, Pi0: np.ndarray) -> float:
+    """Theorem 2 / (23): t_s <= ln((eta V0^(1-alpha) + c)/c) / (eta (1-alpha)) [s].
+
+    V = Pi^T M Pi / 2, eta = 2 ke1 / lambda_max(M), c = ke3 (2/lambda_max(M))^alpha,
+    alpha = (p+q)/(2q). It depends on M, ke1, ke3, p, q and the initial error, not on ke2.
+    """
+    lam = float(np.max(np.linalg.eigvalsh(M)))
+    V0 = 0.5 * float(Pi0 @ (M @ Pi0))
+    if V0 == 0.0:
+        return 0.0
+    alpha = (gains.p + gains.q) / (2.0 * gains.q)
+    eta = 2.0 * gains.ke1 / lam
+    c = gains.ke3 * (2.0 / lam) ** alpha
+    if c == 0.0:
+        return math.inf
+    return math.log((eta * V0 ** (1.0 - alpha) + c) / c) / (eta * (1.0 - alpha))

@@ -1,0 +1,282 @@
+"""Scenario files: load and validate into typed objects (one source of truth for every node).
+
+A scenario is YAML (``yaml.safe_load`` only) with the top-level sections ``scenario``,
+``reference``, ``controller``, ``observers``, ``graph`` and ``vessels``; see
+``config/paper_formation.yaml`` for the documented example. Every error names the file, the
+dotted field and the value; nothing is run before the whole file has validated.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from vessel_formation.control import (LineReference, PidGains, pid_gains_from_config,
+                                      reference_from_config)
+from vessel_formation.disturbances import Disturbance, disturbance_from_config, sup_norm
+from vessel_formation.errors import ConfigError
+from vessel_formation.graph import CommGraph, graph_from_config
+from vessel_formation.models import VesselModel, model_from_config, model_to_config
+from vessel_formation.observers import (OBSERVER_NAMES, ObserverMethod, TsmoGains,
+                                        gains_from_config, gains_to_config, parse_method)
+from vessel_formation.validate import (as_bool, as_float, as_int, as_mapping, as_str,
+                                       as_vector, check_keys)
+
+NAME_CHARS = set('abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_')
+
+
+@dataclass(frozen=True)
+class VesselSpec:
+    """One vessel of a scenario: model, initial state, disturbance, slot and observer."""
+
+    name: str
+    model: VesselModel
+    eta0: np.ndarray            # x [m], y [m], psi [rad] (world frame)
+    nu0: np.ndarray             # u, v [m/s], r [rad/s] (body frame)
+    offset: np.ndarray          # desired slot [m, m, 0] from the formation centre (world frame)
+    disturbance: Disturbance
+    disturbance_bound: float    # pi_i of Assumption 1 [N] (given, or sampled sup ||tau_d||)
+    observer: ObserverMethod
+    gains: Any                  # TsmoGains | EcdoGains | FtdoGains
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. ``warnings`` holds non-fatal findings (e.g. ke2 below pi_i)."""
+
+    name: str
+    source: str | None
+    duration_s: float
+    rate_hz: float
+    substeps: int
+    lag_compensation: bool
+    tol_n: float
+    ss_start_s: float
+    reference: LineReference
+    controller: PidGains
+    graph: CommGraph
+    vessels: Mapping[str, VesselSpec]
+    observer_gains: Mapping[ObserverMethod, Any]
+    default_observer: ObserverMethod
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def period_ns(self) -> int:
+        """Sample period [ns] (exact: the rate is validated to divide 1 s in whole ns)."""
+        return round(1e9 / self.rate_hz)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of sample intervals; the run has n_steps + 1 samples, t = 0 ... duration."""
+        return round(self.duration_s * 1e9) // self.period_ns
+
+    @property
+    def offsets(self) -> dict[str, np.ndarray]:
+        return {v: s.offset for v, s in self.vessels.items()}
+
+    def with_overrides(self, *, duration_s: float | None = None, rate_hz: float | None = None,
+                       observer: str | None = None, gains: Mapping[str, Any] | None = None,
+                       feedforward: bool | None = None,
+                       lag_compensation: bool | None = None) -> Scenario:
+        """A copy with run settings changed (as ``simulate --duration/--rate/--observer``)."""
+        out = self
+        if duration_s is not None:
+            out = replace(out, duration_s=_duration(duration_s, '--duration'))
+        if rate_hz is not None:
+            out = replace(out, rate_hz=_rate(rate_hz, '--rate'))
+        if lag_compensation is not None:
+            out = replace(out, lag_compensation=bool(lag_compensation))
+        if feedforward is not None:
+            out = replace(out, controller=replace(out.controller, feedforward=feedforward))
+        if observer is not None or gains:
+            vessels = {}
+            for name, spec in out.vessels.items():
+                method = parse_method(observer, '--observer') if observer else spec.observer
+                base = (gains_to_config(out.observer_gains[method]) if observer
+                        else gains_to_config(spec.gains))
+                base.update(gains or {})
+                vessels[name] = replace(spec, observer=method,
+                                        gains=gains_from_config(method, base, '--param'))
+            out = replace(out, vessels=vessels)
+        return replace(out, warnings=tuple(_ke2_warnings(out.vessels)))
+
+    def to_config(self) -> dict[str, Any]:
+        """The effective scenario as plain data (written into every bag)."""
+        return {
+            'scenario': {'name': self.name, 'duration_s': self.duration_s,
+                         'rate_hz': self.rate_hz, 'substeps': self.substeps,
+                         'lag_compensation': self.lag_compensation,
+                         'metrics': {'tol_n': self.tol_n, 'ss_start_s': self.ss_start_s}},
+            'reference': self.reference.to_config(),
+            'controller': self.controller.to_config(),
+            'observers': {'default': self.default_observer.value,
+                          **{m.value: gains_to_config(g)
+                             for m, g in self.observer_gains.items()}},
+            'graph': self.graph.to_config(),
+            'vessels': {
+                name: {
+                    'model': model_to_config(s.model),
+                    'initial': {'x_m': float(s.eta0[0]), 'y_m': float(s.eta0[1]),
+                                'psi_deg': math.degrees(float(s.eta0[2])),
+                                'nu': s.nu0.tolist()},
+                    'offset_m': s.offset[:2].tolist(),
+                    'disturbance': s.disturbance.to_config(),
+                    'disturbance_bound': s.disturbance_bound,
+                    'observer': {'method': s.observer.value, **gains_to_config(s.gains)},
+                } for name, s in self.vessels.items()},
+        }
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_config(), sort_keys=False)
+
+
+# ---------------------------------------------------------------------------- validation
+
+def _duration(value: Any, fld: str) -> float:
+    return as_float(value, fld, min_value=0.0, strict_min=True)
+
+
+def _rate(value: Any, fld: str) -> float:
+    rate = as_float(value, fld, min_value=0.0, strict_min=True)
+    period = 1e9 / rate
+    if abs(period - round(period)) > 1e-6 * period or round(period) < 1:
+        raise ConfigError(fld, 'the sample period 1/rate must be a whole number of '
+                          'nanoseconds (e.g. 10, 20, 50, 100, 200, 1000 Hz)', value=value)
+    return rate
+
+
+def _ke2_warnings(vessels: Mapping[str, VesselSpec]) -> list[str]:
+    out = []
+    for name, spec in vessels.items():
+        if isinstance(spec.gains, TsmoGains) and spec.gains.ke2 < spec.disturbance_bound:
+            out.append(f'vessels.{name}.observer.ke2 = {spec.gains.ke2:g} is below the '
+                       f'disturbance bound pi = {spec.disturbance_bound:g} N (Assumption 1: '
+                       f'convergence is only guaranteed for ke2 >= pi)')
+    return out
+
+
+def _observer_section(cfg: Any) -> tuple[ObserverMethod, dict[ObserverMethod, Any]]:
+    cfg = as_mapping(cfg, 'observers')
+    check_keys(cfg, 'observers', optional=('default', *OBSERVER_NAMES))
+    default = parse_method(cfg.get('default', 'tsmo'), 'observers.default')
+    gains = {m: gains_from_config(m, cfg.get(m.value), f'observers.{m.value}')
+             for m in ObserverMethod}
+    return default, gains
+
+
+def _vessel(name: str, cfg: Any, *, duration_s: float, source: str | None,
+            default_observer: ObserverMethod,
+            observer_gains: Mapping[ObserverMethod, Any]) -> VesselSpec:
+    where = f'vessels.{name}'
+    if not name or name[0].isdigit() or not set(name) <= NAME_CHARS:
+        raise ConfigError(where, 'vessel names must be ROS name tokens ([A-Za-z][A-Za-z0-9_]*)',
+                          value=name)
+    cfg = as_mapping(cfg, where)
+    check_keys(cfg, where, required=('model', 'initial', 'offset_m', 'disturbance'),
+               optional=('disturbance_bound', 'observer'))
+    model = model_from_config(cfg['model'], field=f'{where}.model', source=source)
+    init = as_mapping(cfg['initial'], f'{where}.initial')
+    check_keys(init, f'{where}.initial', required=('x_m', 'y_m', 'psi_deg'), optional=('nu',))
+    eta0 = np.array([as_float(init['x_m'], f'{where}.initial.x_m'),
+                     as_float(init['y_m'], f'{where}.initial.y_m'),
+                     math.radians(as_float(init['psi_deg'], f'{where}.initial.psi_deg'))])
+    nu0 = as_vector(init.get('nu', [0.0, 0.0, 0.0]), f'{where}.initial.nu')
+    off = as_vector(cfg['offset_m'], f'{where}.offset_m', 2)
+    disturbance = disturbance_from_config(cfg['disturbance'], field=f'{where}.disturbance')
+    if 'disturbance_bound' in cfg:
+        bound = as_float(cfg['disturbance_bound'], f'{where}.disturbance_bound',
+                         min_value=0.0)
+    else:
+        bound = sup_norm(disturbance, duration_s)
+    obs = cfg.get('observer', default_observer.value)
+    if isinstance(obs, str):
+        method = parse_method(obs, f'{where}.observer')
+        gains = observer_gains[method]
+    else:
+        obs = dict(as_mapping(obs, f'{where}.observer'))
+        if 'method' not in obs:
+            raise ConfigError(f'{where}.observer.method', 'missing required field')
+        method = parse_method(obs.pop('method'), f'{where}.observer.method')
+        merged = {**gains_to_config(observer_gains[method]), **obs}
+        gains = gains_from_config(method, merged, f'{where}.observer')
+    return VesselSpec(name=name, model=model, eta0=eta0, nu0=nu0,
+                      offset=np.array([off[0], off[1], 0.0]), disturbance=disturbance,
+                      disturbance_bound=bound, observer=method, gains=gains)
+
+
+def scenario_from_config(cfg: Any, *, source: str | None = None) -> Scenario:
+    """Validate a parsed scenario mapping; ConfigErrors name ``source``."""
+    try:
+        return _scenario_from_config(cfg, source)
+    except ConfigError as err:
+        if source is None or err.source:
+            raise
+        raise err.with_source(source) from err
+
+
+def _scenario_from_config(cfg: Any, source: str | None) -> Scenario:
+    cfg = as_mapping(cfg, '(top level)')
+    check_keys(cfg, '', required=('scenario', 'reference', 'controller', 'graph', 'vessels'),
+               optional=('observers',))
+    run = as_mapping(cfg['scenario'], 'scenario')
+    check_keys(run, 'scenario', required=('name', 'duration_s', 'rate_hz'),
+               optional=('substeps', 'lag_compensation', 'metrics'))
+    duration_s = _duration(run['duration_s'], 'scenario.duration_s')
+    metrics = as_mapping(run.get('metrics', {}), 'scenario.metrics')
+    check_keys(metrics, 'scenario.metrics', optional=('tol_n', 'ss_start_s'))
+    default_obs, observer_gains = _observer_section(cfg.get('observers', {}))
+    vessels_cfg = as_mapping(cfg['vessels'], 'vessels')
+    if not vessels_cfg:
+        raise ConfigError('vessels', 'must name at least one vessel', value={})
+    vessels = {str(name): _vessel(str(name), v, duration_s=duration_s, source=source,
+                                  default_observer=default_obs, observer_gains=observer_gains)
+               for name, v in vessels_cfg.items()}
+    scenario = Scenario(
+        name=as_str(run['name'], 'scenario.name'),
+        source=source,
+        duration_s=duration_s,
+        rate_hz=_rate(run['rate_hz'], 'scenario.rate_hz'),
+        substeps=as_int(run.get('substeps', 4), 'scenario.substeps', min_value=1),
+        lag_compensation=as_bool(run.get('lag_compensation', True),
+                                 'scenario.lag_compensation'),
+        tol_n=as_float(metrics.get('tol_n', 1e-3), 'scenario.metrics.tol_n',
+                       min_value=0.0, strict_min=True),
+        ss_start_s=as_float(metrics.get('ss_start_s', 10.0), 'scenario.metrics.ss_start_s',
+                            min_value=0.0),
+        reference=reference_from_config(cfg['reference']),
+        controller=pid_gains_from_config(cfg['controller']),
+        graph=graph_from_config(cfg['graph'], vessels),
+        vessels=vessels,
+        observer_gains=observer_gains,
+        default_observer=default_obs,
+    )
+    return replace(scenario, warnings=tuple(_ke2_warnings(vessels)))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding='utf-8')
+    except OSError as err:
+        raise ConfigError('(file)', f'cannot read scenario: {err.strerror}',
+                          source=str(path)) from err
+    return scenario_from_yaml(text, source=str(path))
+
+
+def scenario_from_yaml(text: str, *, source: str | None = None) -> Scenario:
+    """Parse YAML text (safe loader: no Python tags) and validate it."""
+    try:
+        cfg = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, 'problem_mark', None)
+        where = f'line {mark.line + 1}, column {mark.column + 1}' if mark else '(yaml)'
+        problem = getattr(err, 'problem', None) or str(err)
+        raise ConfigError(where, f'not valid YAML: {problem}', source=source) from err
+    return scenario_from_config(copy.deepcopy(cfg), source=source)
