@@ -1,0 +1,77 @@
+"""Metrics of a recorded run, from the bag alone (the object ``report --json`` prints)."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import yaml
+
+from vessel_formation.bag import RunBag
+from vessel_formation.errors import BagError
+from vessel_formation.metrics import (DEFAULT_SS_START_S, DEFAULT_TOL_N, estimation_metrics,
+                                      formation_metrics)
+
+
+def scenario_config(run: RunBag) -> dict[str, Any] | None:
+    """The effective scenario recorded in the bag, as plain data (None if absent)."""
+    if not run.scenario_yaml:
+        return None
+    try:
+        cfg = yaml.safe_load(run.scenario_yaml)
+    except yaml.YAMLError as err:
+        raise BagError(f'{run.path}: the recorded scenario is not valid YAML') from err
+    return cfg if isinstance(cfg, dict) else None
+
+
+def _rate_from_stamps(stamps_ns: np.ndarray) -> float | None:
+    if stamps_ns.size < 2:
+        return None
+    return float(1e9 / np.median(np.diff(stamps_ns)))
+
+
+def run_report(run: RunBag, *, tol: float | None = None,
+               ss_start_s: float | None = None) -> dict[str, Any]:
+    """``{"vessels": {name: {...metrics}}, "formation": {...}}`` for one bag.
+
+    Settings not given come from the recorded scenario, else the defaults (tol 1e-3 N,
+    steady state from 10 s). A vessel without truth or estimate gets null metrics.
+    """
+    cfg = scenario_config(run) or {}
+    run_cfg = cfg.get('scenario', {})
+    metrics_cfg = run_cfg.get('metrics', {})
+    tol = tol if tol is not None else float(metrics_cfg.get('tol_n', DEFAULT_TOL_N))
+    ss_start_s = (ss_start_s if ss_start_s is not None
+                  else float(metrics_cfg.get('ss_start_s', DEFAULT_SS_START_S)))
+    vessels_cfg = cfg.get('vessels', {})
+    out: dict[str, Any] = {'bag': str(run.path), 'tol_n': tol, 'ss_start_s': ss_start_s,
+                           'vessels': {}, 'formation': None}
+    for name, track in run.tracks.items():
+        vcfg = vessels_cfg.get(name, {})
+        entry: dict[str, Any] = {
+            'observer': (vcfg.get('observer') or {}).get('method'),
+            'rate_hz': run_cfg.get('rate_hz') or _rate_from_stamps(track.stamp_ns),
+            'samples': int(track.stamp_ns.size),
+        }
+        keys = ('t_s', 't_s_paper', 'rms_all', 'rms_ss', 'max_ss')
+        if track.tau_hat is not None and track.tau_d is not None:
+            t_hat = track.stamps('disturbance_estimate')
+            t_d = track.stamps('disturbance_true')
+            if not np.array_equal(t_hat, t_d):
+                raise BagError(f'{run.path}: /{name}: estimate and truth stamps differ; '
+                               'cannot compare them sample by sample')
+            m = estimation_metrics(t_hat / 1e9, track.tau_hat, track.tau_d, tol=tol,
+                                   ss_start_s=ss_start_s).to_dict()
+            entry.update({k: m[k] for k in keys})
+        else:
+            entry.update({k: None for k in keys})
+        out['vessels'][name] = entry
+    graph = cfg.get('graph') or {}
+    leader = graph.get('leader')
+    if leader in run.tracks and all(v in vessels_cfg for v in run.tracks):
+        offsets = {v: np.array(vessels_cfg[v]['offset_m'], dtype=float) for v in run.tracks}
+        stamps = run.tracks[leader].stamp_ns
+        if all(np.array_equal(t.stamp_ns, stamps) for t in run.tracks.values()):
+            out['formation'] = formation_metrics(
+                stamps / 1e9, {v: t.eta for v, t in run.tracks.items()}, offsets, leader,
+                ss_start_s=ss_start_s)
+    return out

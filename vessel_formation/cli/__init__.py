@@ -1,0 +1,1 @@
+"""Offline command-line tools (no DDS): simulate, report, paper_table."""

@@ -1,0 +1,221 @@
+"""``ros2 run vessel_formation paper_table``: the paper's Table I and Section IV-B, measured.
+
+Runs the paper scenario once per estimator ((31) tsmo, (30) nonlinear, FTDO, ECDO) and, for
+Section IV-B, once per random ke2 >= pi_i with (31) and with its sign version (19); records
+every run to a bag, reads the metrics back from the bags, and prints them beside the paper's
+published values. Nothing here is tuned to the paper: the paper's numbers are only printed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import sys
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vessel_formation.analysis import run_report
+from vessel_formation.bag import read_run_bag, write_run_bag
+from vessel_formation.cli.common import Progress, run_main
+from vessel_formation.metrics import rms_over
+from vessel_formation.scenario import load_scenario
+from vessel_formation.simulation import run_scenario
+
+#: Table I estimators in the paper's column order, with the paper's labels
+ESTIMATORS = (('tsmo', 'TSMO (31)'), ('ftdo', 'FTDO [37]'), ('ecdo', 'ECDO [36]'),
+              ('nonlinear', 'nonlinear (30)'))
+
+#: The paper's Table I as extracted from the PDF (reference/xiao2017-seed-paper.txt).
+#: ||t_s||_RMS [s] per estimator; the nine ||e||_R values are printed in three rows of four
+#: (labelled ||e1||_R [N], ||e2||_R [N], ||e3||_R [N m]); which index is vessel and which is
+#: axis is ambiguous in the extraction: we read row i as vessel i.
+PAPER_TS_RMS = {'tsmo': 6.5, 'ftdo': 6.8, 'ecdo': 105.3, 'nonlinear': 82.6}
+PAPER_E_R = {
+    'tsmo': (7.6e-4, 7.4e-4, 8.7e-4),
+    'ftdo': (5.9e-4, 6.0e-4, 7.9e-4),
+    'ecdo': (5.8e-4, 9.5e-4, 6.1e-4),
+    'nonlinear': (5.2e-4, 4.0e-4, 5.63e-4),
+}
+IVB_METHODS = ('tsmo', 'tsmo_sign')
+
+
+def default_scenario() -> Path:
+    """The installed paper scenario (falls back to the source tree's config/)."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory('vessel_formation'))
+        candidate = share / 'config' / 'paper_formation.yaml'
+        if candidate.is_file():
+            return candidate
+    except Exception:  # noqa: BLE001 - no ament index: running from the source tree
+        pass
+    return Path(__file__).resolve().parents[2] / 'config' / 'paper_formation.yaml'
+
+
+def _run_one(task: dict[str, Any]) -> dict[str, Any]:
+    """Worker: simulate one variant, write its bag, read the metrics back from the bag."""
+    scenario = load_scenario(task['scenario']).with_overrides(
+        duration_s=task.get('duration'), observer=task['observer'],
+        gains=task.get('gains') or None)
+    tracks = run_scenario(scenario)
+    bag = write_run_bag(task['bag'], tracks, scenario_yaml=scenario.to_yaml(),
+                        force=task['force'])
+    return {'task': task, 'report': run_report(read_run_bag(bag))}
+
+
+def ke2_draws(n: int, low: float, high: float, seed: int) -> list[float]:
+    """n log-uniform ke2 values in [low, high] (seeded): 'ten random ke2 >= pi_i'."""
+    rng = np.random.default_rng(seed)
+    return [float(x) for x in np.exp(rng.uniform(math.log(low), math.log(high), n))]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='ros2 run vessel_formation paper_table',
+        description='Reproduce Table I (TSMO (31), nonlinear law (30), FTDO, ECDO) and the '
+                    'Section IV-B ke2 study of Xiao, Yang and Huo (IEEE TIE 2017) from '
+                    'recorded runs of the paper scenario, beside the paper\'s values.')
+    p.add_argument('--scenario', type=Path, default=None,
+                   help='scenario file (default: the installed config/paper_formation.yaml)')
+    p.add_argument('--out', type=Path, default=Path('results/paper'),
+                   help='directory for the bags, paper_table.json and paper_table.md')
+    p.add_argument('--duration', type=float, metavar='S', help='override the run length [s]')
+    p.add_argument('--ke2-runs', type=int, default=10, help='random ke2 values (IV-B)')
+    p.add_argument('--ke2-max', type=float, default=1002.5,
+                   help='upper end of the ke2 draw (lower end: the largest pi_i)')
+    p.add_argument('--seed', type=int, default=2017, help='seed of the ke2 draw')
+    p.add_argument('--jobs', type=int, default=2, help='parallel simulations')
+    p.add_argument('--force', action='store_true', help='replace existing bags in --out')
+    p.add_argument('--json', action='store_true', help='print the result object as JSON')
+    return p
+
+
+def _fmt_s(x: float | None) -> str:
+    return 'never' if x is None else f'{x:.2f}'
+
+
+def _table1(results: dict[str, dict[str, Any]], vessels: list[str]) -> list[str]:
+    head = f"| quantity | {' | '.join(label for _, label in ESTIMATORS)} |"
+    lines = [head, '|' + '---|' * (len(ESTIMATORS) + 1)]
+
+    def row(label: str, cell: Any) -> None:
+        lines.append(f"| {label} | {' | '.join(cell(m) for m, _ in ESTIMATORS)} |")
+
+    row('paper: avg estimation time ||t_s||_RMS [s]', lambda m: f'{PAPER_TS_RMS[m]:g}')
+    row('measured: ||t_s||_RMS, paper definition [s]',
+        lambda m: _fmt_s(results[m]['ts_paper_rms']))
+    row('measured: ||t_s(1e-3 N)||_RMS [s]', lambda m: _fmt_s(results[m]['ts_tol_rms']))
+    for i, v in enumerate(vessels):
+        row(f'paper: ||e{i + 1}||_R', lambda m, i=i: f'{PAPER_E_R[m][i]:.2e}')
+        row(f'measured: ||e||_R {v}, whole run [N]',
+            lambda m, v=v: f"{results[m]['vessels'][v]['rms_all']:.2e}")
+        row(f'measured: ||e||_R {v}, t >= 10 s [N]',
+            lambda m, v=v: f"{results[m]['vessels'][v]['rms_ss']:.2e}")
+    return lines
+
+
+def _ivb(runs: list[dict[str, Any]], vessels: list[str]) -> tuple[list[str], dict[str, Any]]:
+    lines = [f"| method | ke2 | {' | '.join(f't_s {v} [s]' for v in vessels)} | "
+             f"{' | '.join(f'rms_ss {v} [N]' for v in vessels)} |",
+             '|' + '---|' * (2 + 2 * len(vessels))]
+    spread: dict[str, Any] = {}
+    for method in IVB_METHODS:
+        mine = [r for r in runs if r['method'] == method]
+        for r in mine:
+            lines.append(f"| {method} | {r['ke2']:.2f} | "
+                         + ' | '.join(_fmt_s(r['vessels'][v]['t_s']) for v in vessels) + ' | '
+                         + ' | '.join(f"{r['vessels'][v]['rms_ss']:.2e}" for v in vessels)
+                         + ' |')
+        per = {}
+        for v in vessels:
+            ts = [r['vessels'][v]['t_s'] for r in mine]
+            ee = [r['vessels'][v]['rms_ss'] for r in mine]
+            ts_f = [x for x in ts if x is not None]
+            per[v] = {'t_s_min': min(ts_f, default=None), 't_s_max': max(ts_f, default=None),
+                      'never_settled': sum(x is None for x in ts),
+                      'rms_ss_min': min(ee), 'rms_ss_max': max(ee),
+                      'rms_ss_ratio': max(ee) / min(ee) if min(ee) > 0 else None}
+        spread[method] = per
+    return lines, spread
+
+
+def _main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    scenario_path = args.scenario or default_scenario()
+    base = load_scenario(scenario_path)
+    for warning in base.warnings:
+        print(f'warning: {warning}', file=sys.stderr)
+    vessels = list(base.vessels)
+    args.out.mkdir(parents=True, exist_ok=True)
+    pi_max = max(s.disturbance_bound for s in base.vessels.values())
+    draws = ke2_draws(args.ke2_runs, pi_max, args.ke2_max, args.seed)
+    common = {'scenario': str(scenario_path), 'duration': args.duration, 'force': args.force}
+    tasks = [{**common, 'kind': 'table1', 'observer': m, 'bag': str(args.out / f'table1_{m}')}
+             for m, _ in ESTIMATORS]
+    tasks += [{**common, 'kind': 'ivb', 'observer': m, 'gains': {'ke2': ke2},
+               'bag': str(args.out / f'ivb_{m}_{k:02d}')}
+              for m in IVB_METHODS for k, ke2 in enumerate(draws)]
+    progress = Progress(f'paper_table: {len(tasks)} runs')
+    done: list[dict[str, Any]] = []
+    ctx = multiprocessing.get_context('spawn')
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=ctx) as pool:
+        progress(0, len(tasks))
+        for result in pool.map(_run_one, tasks):
+            done.append(result)
+            progress(len(done), len(tasks))
+    table1: dict[str, dict[str, Any]] = {}
+    ivb_runs: list[dict[str, Any]] = []
+    for r in done:
+        task, rep = r['task'], r['report']
+        vv = rep['vessels']
+        entry = {'bag': task['bag'], 'vessels': vv,
+                 'ts_paper_rms': rms_over([vv[v]['t_s_paper'] for v in vessels]),
+                 'ts_tol_rms': rms_over([vv[v]['t_s'] for v in vessels]),
+                 'formation': rep['formation']}
+        if task['kind'] == 'table1':
+            table1[task['observer']] = entry
+        else:
+            ivb_runs.append({'method': task['observer'], 'ke2': task['gains']['ke2'], **entry})
+    t1_lines = _table1(table1, vessels)
+    ivb_lines, spread = _ivb(ivb_runs, vessels)
+    result = {'scenario': str(scenario_path), 'rate_hz': base.rate_hz,
+              'duration_s': args.duration or base.duration_s,
+              'table1': table1, 'paper': {'ts_rms': PAPER_TS_RMS, 'e_R': PAPER_E_R},
+              'ivb': {'ke2': draws, 'seed': args.seed, 'runs': ivb_runs, 'spread': spread}}
+    md = ['# Table I, measured beside the paper', '',
+          f'Scenario `{scenario_path}`, {base.rate_hz:g} Hz, '
+          f"{result['duration_s']:g} s; metrics read back from the bags in `{args.out}`.", '',
+          *t1_lines, '',
+          '# Section IV-B: random ke2 >= pi_i', '',
+          f'ke2 drawn log-uniformly in [{pi_max:g}, {args.ke2_max:g}] with seed {args.seed}.',
+          '', *ivb_lines, '']
+    for method, per in spread.items():
+        for v, s in per.items():
+            md.append(f"- {method}, {v}: t_s from {_fmt_s(s['t_s_min'])} to "
+                      f"{_fmt_s(s['t_s_max'])} s, rms_ss from {s['rms_ss_min']:.2e} to "
+                      f"{s['rms_ss_max']:.2e} N (max/min {s['rms_ss_ratio']:.2f})")
+    text = '\n'.join(md) + '\n'
+    (args.out / 'paper_table.md').write_text(text, encoding='utf-8')
+    (args.out / 'paper_table.json').write_text(json.dumps(result, indent=1, default=float),
+                                               encoding='utf-8')
+    if args.json:
+        json.dump(result, sys.stdout, default=float)
+        sys.stdout.write('\n')
+    else:
+        print(text)
+    print(f"wrote {args.out / 'paper_table.md'} and {args.out / 'paper_table.json'}",
+          file=sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_main(_main, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

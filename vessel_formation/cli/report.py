@@ -1,0 +1,73 @@
+"""``ros2 run vessel_formation report``: estimation and formation metrics of a bag."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from vessel_formation.analysis import run_report
+from vessel_formation.bag import read_run_bag
+from vessel_formation.cli.common import run_main
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='ros2 run vessel_formation report',
+        description='Per-vessel disturbance-estimation metrics (t_s, the paper\'s t_s, '
+                    '||e||_R over the whole run and the steady state, max steady error) and '
+                    'the formation-keeping error of a recorded run.')
+    p.add_argument('bag', help='rosbag2 bag directory written by simulate or the node graph')
+    p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
+    p.add_argument('--tol', type=float, metavar='N',
+                   help='settling tolerance on ||e|| [N] (default: the scenario\'s, 1e-3)')
+    p.add_argument('--ss-start', type=float, metavar='S',
+                   help='start of the steady-state window [s] (default: the scenario\'s, 10)')
+    return p
+
+
+def _fmt(x: Any, spec: str) -> str:
+    if x is None:
+        return 'never' if spec == 's' else '-'
+    return format(x, '.3f' if spec == 's' else '.3e')
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """Human-readable form of :func:`run_report`'s object."""
+    lines = [f"bag: {report['bag']}   (tol {report['tol_n']:g} N, steady state from "
+             f"{report['ss_start_s']:g} s)",
+             f"{'vessel':<12}{'observer':<16}{'rate Hz':>8}{'t_s s':>10}{'t_s_paper s':>13}"
+             f"{'rms_all N':>12}{'rms_ss N':>12}{'max_ss N':>12}"]
+    for name, v in report['vessels'].items():
+        lines.append(f"{name:<12}{str(v['observer']):<16}{v['rate_hz'] or 0:>8.1f}"
+                     f"{_fmt(v['t_s'], 's'):>10}{_fmt(v['t_s_paper'], 's'):>13}"
+                     f"{_fmt(v['rms_all'], 'e'):>12}{_fmt(v['rms_ss'], 'e'):>12}"
+                     f"{_fmt(v['max_ss'], 'e'):>12}")
+    form = report.get('formation')
+    if form:
+        lines.append(f"formation (leader {form['leader']}): slot error per follower, steady "
+                     f"state")
+        for name, f in form['vessels'].items():
+            lines.append(f"  {name:<10} rms {f['rms_ss_m']:.4f} m   max {f['max_ss_m']:.4f} m"
+                         f"   final {f['final_m']:.4f} m")
+    return '\n'.join(lines)
+
+
+def _main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    report = run_report(read_run_bag(args.bag), tol=args.tol, ss_start_s=args.ss_start)
+    if args.json:
+        json.dump(report, sys.stdout, allow_nan=False, default=float)
+        sys.stdout.write('\n')
+    else:
+        print(format_table(report))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_main(_main, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
