@@ -53,8 +53,8 @@ class EstimationMetrics:
     t_s: float | None
     t_s_paper: float | None
     rms_all: float
-    rms_ss: float
-    max_ss: float
+    rms_ss: float | None        # None when the run ends before the steady-state window
+    max_ss: float | None
     tol: float
     ss_start_s: float
 
@@ -75,8 +75,8 @@ def estimation_metrics(t: np.ndarray, tau_hat: np.ndarray, tau_d: np.ndarray, *,
         t_s=settling_time(t, e, tol),
         t_s_paper=settling_time(t, e, r_all),
         rms_all=r_all,
-        rms_ss=rms(ss),
-        max_ss=float(ss.max()) if ss.size else float('nan'),
+        rms_ss=rms(ss) if ss.size else None,
+        max_ss=float(ss.max()) if ss.size else None,
         tol=tol, ss_start_s=ss_start_s)
 
 
@@ -94,14 +94,16 @@ def formation_errors(eta: Mapping[str, np.ndarray], offsets: Mapping[str, np.nda
 def formation_metrics(t: np.ndarray, eta: Mapping[str, np.ndarray],
                       offsets: Mapping[str, np.ndarray], leader: str, *,
                       ss_start_s: float = DEFAULT_SS_START_S) -> dict[str, object]:
-    """Formation-keeping summary: per follower rms/max over the steady state, final error."""
+    """Formation-keeping summary: per follower rms/max over the steady state (None if the run
+    ends before it), final error."""
     t = np.asarray(t, dtype=float)
     errs = formation_errors(eta, offsets, leader)
     mask = t >= ss_start_s
-    per = {v: {'rms_ss_m': rms(e[mask]),
-               'max_ss_m': float(e[mask].max()) if mask.any() else float('nan'),
+    per = {v: {'rms_ss_m': rms(e[mask]) if mask.any() else None,
+               'max_ss_m': float(e[mask].max()) if mask.any() else None,
                'final_m': float(e[-1])} for v, e in errs.items()}
-    worst = max((p['rms_ss_m'] for p in per.values()), default=float('nan'))
+    values = [p['rms_ss_m'] for p in per.values() if p['rms_ss_m'] is not None]
+    worst = max(values) if values else None
     return {'leader': leader, 'ss_start_s': ss_start_s, 'rms_ss_m_worst': worst,
             'vessels': per}
 

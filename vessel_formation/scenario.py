@@ -145,7 +145,7 @@ def _duration(value: Any, fld: str) -> float:
 def _rate(value: Any, fld: str) -> float:
     rate = as_float(value, fld, min_value=0.0, strict_min=True)
     period = 1e9 / rate
-    if abs(period - round(period)) > 1e-6 * period or round(period) < 1:
+    if abs(period - round(period)) > 1e-6 or round(period) < 1:
         raise ConfigError(fld, 'the sample period 1/rate must be a whole number of '
                           'nanoseconds (e.g. 10, 20, 50, 100, 200, 1000 Hz)', value=value)
     return rate

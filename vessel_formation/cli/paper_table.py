@@ -99,6 +99,10 @@ def _fmt_s(x: float | None) -> str:
     return 'never' if x is None else f'{x:.2f}'
 
 
+def _fmt_e(x: float | None) -> str:
+    return '-' if x is None else f'{x:.2e}'
+
+
 def _table1(results: dict[str, dict[str, Any]], vessels: list[str]) -> list[str]:
     head = f"| quantity | {' | '.join(label for _, label in ESTIMATORS)} |"
     lines = [head, '|' + '---|' * (len(ESTIMATORS) + 1)]
@@ -115,7 +119,7 @@ def _table1(results: dict[str, dict[str, Any]], vessels: list[str]) -> list[str]
         row(f'measured: ||e||_R {v}, whole run [N]',
             lambda m, v=v: f"{results[m]['vessels'][v]['rms_all']:.2e}")
         row(f'measured: ||e||_R {v}, t >= 10 s [N]',
-            lambda m, v=v: f"{results[m]['vessels'][v]['rms_ss']:.2e}")
+            lambda m, v=v: _fmt_e(results[m]['vessels'][v]['rms_ss']))
     return lines
 
 
@@ -129,17 +133,18 @@ def _ivb(runs: list[dict[str, Any]], vessels: list[str]) -> tuple[list[str], dic
         for r in mine:
             lines.append(f"| {method} | {r['ke2']:.2f} | "
                          + ' | '.join(_fmt_s(r['vessels'][v]['t_s']) for v in vessels) + ' | '
-                         + ' | '.join(f"{r['vessels'][v]['rms_ss']:.2e}" for v in vessels)
+                         + ' | '.join(_fmt_e(r['vessels'][v]['rms_ss']) for v in vessels)
                          + ' |')
         per = {}
         for v in vessels:
             ts = [r['vessels'][v]['t_s'] for r in mine]
-            ee = [r['vessels'][v]['rms_ss'] for r in mine]
+            ee = [r['vessels'][v]['rms_ss'] for r in mine
+                  if r['vessels'][v]['rms_ss'] is not None]
             ts_f = [x for x in ts if x is not None]
             per[v] = {'t_s_min': min(ts_f, default=None), 't_s_max': max(ts_f, default=None),
                       'never_settled': sum(x is None for x in ts),
-                      'rms_ss_min': min(ee), 'rms_ss_max': max(ee),
-                      'rms_ss_ratio': max(ee) / min(ee) if min(ee) > 0 else None}
+                      'rms_ss_min': min(ee, default=None), 'rms_ss_max': max(ee, default=None),
+                      'rms_ss_ratio': max(ee) / min(ee) if ee and min(ee) > 0 else None}
         spread[method] = per
     return lines, spread
 
@@ -196,9 +201,10 @@ def _main(argv: list[str]) -> int:
           '', *ivb_lines, '']
     for method, per in spread.items():
         for v, s in per.items():
+            ratio = '-' if s['rms_ss_ratio'] is None else f"{s['rms_ss_ratio']:.2f}"
             md.append(f"- {method}, {v}: t_s from {_fmt_s(s['t_s_min'])} to "
-                      f"{_fmt_s(s['t_s_max'])} s, rms_ss from {s['rms_ss_min']:.2e} to "
-                      f"{s['rms_ss_max']:.2e} N (max/min {s['rms_ss_ratio']:.2f})")
+                      f"{_fmt_s(s['t_s_max'])} s, rms_ss from {_fmt_e(s['rms_ss_min'])} to "
+                      f"{_fmt_e(s['rms_ss_max'])} N (max/min {ratio})")
     text = '\n'.join(md) + '\n'
     (args.out / 'paper_table.md').write_text(text, encoding='utf-8')
     (args.out / 'paper_table.json').write_text(json.dumps(result, indent=1, default=float),

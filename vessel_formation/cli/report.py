@@ -49,8 +49,10 @@ def format_table(report: dict[str, Any]) -> str:
         lines.append(f"formation (leader {form['leader']}): slot error per follower, steady "
                      f"state")
         for name, f in form['vessels'].items():
-            lines.append(f"  {name:<10} rms {f['rms_ss_m']:.4f} m   max {f['max_ss_m']:.4f} m"
-                         f"   final {f['final_m']:.4f} m")
+            rms_m = '-' if f['rms_ss_m'] is None else f"{f['rms_ss_m']:.4f}"
+            max_m = '-' if f['max_ss_m'] is None else f"{f['max_ss_m']:.4f}"
+            lines.append(f"  {name:<10} rms {rms_m} m   max {max_m} m   final "
+                         f"{f['final_m']:.4f} m")
     return '\n'.join(lines)
 
 
