@@ -10,6 +10,12 @@ EXECUTABLES = {
     'simulate': 'vessel_formation.cli.simulate:main',
     'report': 'vessel_formation.cli.report:main',
     'paper_table': 'vessel_formation.cli.paper_table:main',
+    'vessel_sim': 'vessel_formation.nodes.vessel_sim:main',
+    'disturbance_injector': 'vessel_formation.nodes.disturbance_injector:main',
+    'observer': 'vessel_formation.nodes.observer:main',
+    'formation_controller': 'vessel_formation.nodes.formation_controller:main',
+    'recorder': 'vessel_formation.nodes.recorder:main',
+    'run_plan': 'vessel_formation.cli.run_plan:main',
 }
 
 setup(

@@ -77,6 +77,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
+from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, ConfigError, VesselFormationError
 
 __all__ = [
@@ -318,9 +319,9 @@ def _odom_payloads(vessel: str, order: int, stamps: np.ndarray, eta: np.ndarray,
             covariance=zero_cov))
     stamp, pos = msg.header.stamp, msg.pose.pose.position
     quat, lin, ang = msg.pose.pose.orientation, msg.twist.twist.linear, msg.twist.twist.angular
-    half = 0.5 * eta[:, 2]
-    cols = (eta[:, 0].tolist(), eta[:, 1].tolist(), np.sin(half).tolist(),
-            np.cos(half).tolist(), nu[:, 0].tolist(), nu[:, 1].tolist(), nu[:, 2].tolist())
+    quats = [yaw_to_quaternion(psi) for psi in eta[:, 2].tolist()]
+    cols = (eta[:, 0].tolist(), eta[:, 1].tolist(), [q[0] for q in quats],
+            [q[1] for q in quats], nu[:, 0].tolist(), nu[:, 1].tolist(), nu[:, 2].tolist())
     serialize = ts.serialize_cdr
     for k, sec, nsec, x, y, qz, qw, u, v, r in zip(*_split_stamps(stamps), *cols):
         stamp.sec, stamp.nanosec = sec, nsec

@@ -25,6 +25,26 @@ def J(psi: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def yaw_to_quaternion(psi: float) -> tuple[float, float]:
+    """Planar orientation as a quaternion (z, w) = (sin(psi/2), cos(psi/2)); x = y = 0.
+
+    Every producer of odometry (simulator node, in-process simulation, bag writer) uses this
+    one function, so the same psi always gives the same bits on the wire.
+    """
+    half = 0.5 * float(psi)
+    return math.sin(half), math.cos(half)
+
+
+def quaternion_to_yaw(z: float, w: float) -> float:
+    """Heading [rad] in (-pi, pi] of a planar quaternion; what odometry consumers see."""
+    return 2.0 * math.atan2(z, w)
+
+
+def seen_eta(eta: np.ndarray) -> np.ndarray:
+    """The pose a consumer decodes from odometry of ``eta``: psi through the quaternion."""
+    return np.array([eta[0], eta[1], quaternion_to_yaw(*yaw_to_quaternion(eta[2]))])
+
+
 def ssa(angle: Any) -> Any:
     """Smallest signed angle: ``angle`` [rad] wrapped to [-pi, pi) (scalar or array)."""
     if np.ndim(angle) == 0:

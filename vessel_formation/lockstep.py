@@ -1,0 +1,349 @@
+"""Lock-step engines: the per-role step logic of the node graph, free of ROS.
+
+Each engine owns one role of one vessel (simulator, disturbance injector, observer, formation
+controller). It takes stamped inputs in any order, validates them, and emits stamped outputs
+as soon as every input of its next step has arrived, matched by stamp. The rclpy nodes wrap
+one engine each; :func:`vessel_formation.simulation.run_scenario` wires all engines of a
+scenario with an in-memory bus. Both therefore run the same arithmetic in the same order and
+give identical numbers.
+
+Values: odometry is ``(eta, nu)`` (what a consumer decodes: psi through the quaternion, see
+:func:`~vessel_formation.dynamics.seen_eta`); wrenches are arrays of 3. Stamps are integer ns.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from vessel_formation.control import FormationController
+from vessel_formation.dynamics import rk4_step
+from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
+from vessel_formation.models import VesselModel
+from vessel_formation.observers import make_observer
+from vessel_formation.scenario import Scenario
+
+
+def stamp_to_s(stamp_ns: int) -> float:
+    """Simulation time [s] of an integer stamp [ns]; every node converts the same way."""
+    return stamp_ns / 1e9
+
+
+class VesselSimulator:
+    """One vessel's state, advanced one sample interval at a time."""
+
+    def __init__(self, model: VesselModel, eta0: np.ndarray, nu0: np.ndarray,
+                 substeps: int) -> None:
+        self.model = model
+        self.eta = np.array(eta0, dtype=float)
+        self.nu = np.array(nu0, dtype=float)
+        self.substeps = substeps
+
+    def advance(self, t0_s: float, h_s: float, tau: np.ndarray, tau_d0: np.ndarray,
+                tau_d1: np.ndarray) -> None:
+        """Integrate over [t0, t0 + h] with tau held and tau_d linear from tau_d0 to tau_d1."""
+        d0 = np.asarray(tau_d0, dtype=float)
+        slope = (np.asarray(tau_d1, dtype=float) - d0) / h_s
+
+        def tau_d(t: float) -> np.ndarray:
+            return d0 + (t - t0_s) * slope
+
+        self.eta, self.nu = rk4_step(self.model, self.eta, self.nu, t0_s, h_s, tau, tau_d,
+                                     self.substeps)
+
+
+class Key(NamedTuple):
+    """A stream of the graph: one role of one vessel (topic ``/<vessel>/<role>``)."""
+
+    vessel: str
+    role: str
+
+    @property
+    def topic(self) -> str:
+        return f'/{self.vessel}/{self.role}'
+
+
+class Emission(NamedTuple):
+    """An output of an engine: publish ``value`` on ``key`` stamped ``stamp_ns``."""
+
+    key: Key
+    stamp_ns: int
+    value: Any
+
+
+def _finite(value: Any) -> bool:
+    if isinstance(value, tuple):
+        return all(_finite(v) for v in value)
+    return bool(np.all(np.isfinite(value)))
+
+
+class Inbox:
+    """Stamped samples of one input stream, kept until their step consumes them.
+
+    Rejects (and counts, by reason) non-finite values and samples older than the newest one
+    accepted; a repeated stamp keeps the first sample.
+    """
+
+    def __init__(self, key: Key) -> None:
+        self.key = key
+        self._items: dict[int, Any] = {}
+        self.newest: int | None = None
+        self.rejected: Counter[str] = Counter()
+        self.accepted = 0
+
+    def put(self, stamp_ns: int, value: Any) -> str | None:
+        """Store a sample; returns the rejection reason, or None if it was accepted."""
+        if not _finite(value):
+            reason = 'non-finite value'
+        elif self.newest is not None and stamp_ns < self.newest:
+            reason = 'stamp older than the last one'
+        elif stamp_ns in self._items or stamp_ns == self.newest:
+            reason = 'duplicate stamp'
+        else:
+            self._items[stamp_ns] = value
+            self.newest = stamp_ns
+            self.accepted += 1
+            return None
+        self.rejected[reason] += 1
+        return reason
+
+    def has(self, stamp_ns: int) -> bool:
+        return stamp_ns in self._items
+
+    def get(self, stamp_ns: int) -> Any:
+        return self._items[stamp_ns]
+
+    def drop_before(self, stamp_ns: int) -> None:
+        """Forget samples older than ``stamp_ns`` (consumed steps)."""
+        for s in [s for s in self._items if s < stamp_ns]:
+            del self._items[s]
+
+
+@dataclass
+class Clock:
+    """The scenario's sample grid: t_k = k * period_ns, k = 0 ... n_steps."""
+
+    period_ns: int
+    n_steps: int
+
+    @classmethod
+    def of(cls, scenario: Scenario) -> Clock:
+        return cls(scenario.period_ns, scenario.n_steps)
+
+    def stamp(self, k: int) -> int:
+        return k * self.period_ns
+
+
+class Engine:
+    """Common part of the role engines: inputs by key, the next step index, missing inputs."""
+
+    role: str
+
+    def __init__(self, scenario: Scenario, vessel: str) -> None:
+        if vessel not in scenario.vessels:
+            raise KeyError(f'vessel {vessel!r} is not in the scenario {list(scenario.vessels)}')
+        self.scenario = scenario
+        self.vessel = vessel
+        self.clock = Clock.of(scenario)
+        self.k = 0                                    # index of the next step to produce
+        self.inboxes: dict[Key, Inbox] = {key: Inbox(key) for key in self.input_keys()}
+
+    # --- to be provided by each role
+    def input_keys(self) -> list[Key]:
+        raise NotImplementedError
+
+    def output_key(self) -> Key:
+        raise NotImplementedError
+
+    def needed(self, k: int) -> list[tuple[Key, int]]:
+        """The (input, stamp) pairs step ``k`` needs."""
+        raise NotImplementedError
+
+    def _step(self, k: int) -> list[Emission]:
+        raise NotImplementedError
+
+    # --- shared
+    @property
+    def done(self) -> bool:
+        """True once the last step (k = n_steps) has been produced."""
+        return self.k > self.clock.n_steps
+
+    def start(self) -> list[Emission]:
+        """Outputs that need no input (the simulator's first odometry); usually none."""
+        return self._advance()
+
+    def on_input(self, key: Key, stamp_ns: int, value: Any) -> tuple[list[Emission], str | None]:
+        """Take one input sample; returns the outputs it unlocked and a rejection reason."""
+        inbox = self.inboxes.get(key)
+        if inbox is None:
+            return [], f'not an input of {self.role} {self.vessel}'
+        reason = inbox.put(int(stamp_ns), value)
+        if reason is not None:
+            return [], reason
+        return self._advance(), None
+
+    def missing(self) -> list[tuple[Key, int]]:
+        """Inputs the next step is still waiting for (empty when done)."""
+        if self.done:
+            return []
+        return [(key, s) for key, s in self.needed(self.k) if not self.inboxes[key].has(s)]
+
+    def _advance(self) -> list[Emission]:
+        out: list[Emission] = []
+        while not self.done and not self.missing():
+            out.extend(self._step(self.k))
+            self.k += 1
+            oldest = self.clock.stamp(max(0, self.k - 1))
+            for inbox in self.inboxes.values():
+                inbox.drop_before(oldest)
+        return out
+
+
+class SimEngine(Engine):
+    """Vessel simulator: odometry at t_k; integrates [t_k, t_k+1] once the command stamped t_k
+    and the disturbance samples at t_k and t_k+1 are in (first-order hold of tau_d)."""
+
+    role = 'vessel_sim'
+
+    def __init__(self, scenario: Scenario, vessel: str) -> None:
+        spec = scenario.vessels[vessel]
+        self.sim = VesselSimulator(spec.model, spec.eta0, spec.nu0, scenario.substeps)
+        super().__init__(scenario, vessel)
+
+    def input_keys(self) -> list[Key]:
+        return [Key(self.vessel, CONTROL_WRENCH), Key(self.vessel, DISTURBANCE_TRUE)]
+
+    def output_key(self) -> Key:
+        return Key(self.vessel, ODOM)
+
+    def needed(self, k: int) -> list[tuple[Key, int]]:
+        if k == 0:
+            return []
+        s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
+        return [(Key(self.vessel, CONTROL_WRENCH), s0), (Key(self.vessel, DISTURBANCE_TRUE), s0),
+                (Key(self.vessel, DISTURBANCE_TRUE), s1)]
+
+    def _step(self, k: int) -> list[Emission]:
+        if k > 0:
+            s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
+            dist = self.inboxes[Key(self.vessel, DISTURBANCE_TRUE)]
+            tau = self.inboxes[Key(self.vessel, CONTROL_WRENCH)].get(s0)
+            t0 = stamp_to_s(s0)
+            self.sim.advance(t0, stamp_to_s(s1) - t0, tau, dist.get(s0), dist.get(s1))
+        return [Emission(self.output_key(), self.clock.stamp(k),
+                         (self.sim.eta.copy(), self.sim.nu.copy()))]
+
+
+class InjectorEngine(Engine):
+    """Disturbance injector: on odometry at t_k it publishes tau_d one step ahead (t_k+1; at
+    k = 0 also t_0), so the simulator can hold tau_d linearly over the next interval."""
+
+    role = 'disturbance_injector'
+
+    def input_keys(self) -> list[Key]:
+        return [Key(self.vessel, ODOM)]
+
+    def output_key(self) -> Key:
+        return Key(self.vessel, DISTURBANCE_TRUE)
+
+    def needed(self, k: int) -> list[tuple[Key, int]]:
+        return [(Key(self.vessel, ODOM), self.clock.stamp(k))]
+
+    def sample(self, stamp_ns: int) -> np.ndarray:
+        return np.asarray(self.scenario.vessels[self.vessel].disturbance(stamp_to_s(stamp_ns)),
+                          dtype=float)
+
+    def _step(self, k: int) -> list[Emission]:
+        out = []
+        first = 0 if k == 0 else k + 1
+        for j in range(first, min(k + 1, self.clock.n_steps) + 1):
+            s = self.clock.stamp(j)
+            out.append(Emission(self.output_key(), s, self.sample(s)))
+        return out
+
+
+class ObserverEngine(Engine):
+    """Disturbance observer: estimate at t_k from odometry at t_k and the command stamped
+    t_k-1 (the wrench applied over (t_k-1, t_k])."""
+
+    role = 'observer'
+
+    def __init__(self, scenario: Scenario, vessel: str) -> None:
+        spec = scenario.vessels[vessel]
+        self.observer = make_observer(spec.observer, spec.model, spec.gains,
+                                      lag_compensation=scenario.lag_compensation)
+        super().__init__(scenario, vessel)
+
+    def input_keys(self) -> list[Key]:
+        return [Key(self.vessel, ODOM), Key(self.vessel, CONTROL_WRENCH)]
+
+    def output_key(self) -> Key:
+        return Key(self.vessel, DISTURBANCE_ESTIMATE)
+
+    def needed(self, k: int) -> list[tuple[Key, int]]:
+        need = [(Key(self.vessel, ODOM), self.clock.stamp(k))]
+        if k > 0:
+            need.append((Key(self.vessel, CONTROL_WRENCH), self.clock.stamp(k - 1)))
+        return need
+
+    def _step(self, k: int) -> list[Emission]:
+        s = self.clock.stamp(k)
+        _, nu = self.inboxes[Key(self.vessel, ODOM)].get(s)
+        tau = (self.inboxes[Key(self.vessel, CONTROL_WRENCH)].get(self.clock.stamp(k - 1))
+               if k > 0 else np.zeros(3))
+        return [Emission(self.output_key(), s, self.observer.update(stamp_to_s(s), nu, tau))]
+
+
+class ControllerEngine(Engine):
+    """Formation controller: command at t_k from its own and its graph neighbours' odometry at
+    t_k (and, with feed-forward, its own estimate at t_k)."""
+
+    role = 'formation_controller'
+
+    def __init__(self, scenario: Scenario, vessel: str) -> None:
+        self.controller = FormationController(vessel, scenario.graph, scenario.offsets,
+                                              scenario.controller, scenario.reference)
+        self.feedforward = scenario.controller.feedforward
+        super().__init__(scenario, vessel)
+
+    def input_keys(self) -> list[Key]:
+        keys = [Key(self.vessel, ODOM)]
+        keys += [Key(j, ODOM) for j in self.controller.neighbour_weights]
+        if self.feedforward:
+            keys.append(Key(self.vessel, DISTURBANCE_ESTIMATE))
+        return keys
+
+    def output_key(self) -> Key:
+        return Key(self.vessel, CONTROL_WRENCH)
+
+    def needed(self, k: int) -> list[tuple[Key, int]]:
+        s = self.clock.stamp(k)
+        return [(key, s) for key in self.inboxes]
+
+    def _step(self, k: int) -> list[Emission]:
+        s = self.clock.stamp(k)
+        eta, nu = self.inboxes[Key(self.vessel, ODOM)].get(s)
+        neighbours = {j: self.inboxes[Key(j, ODOM)].get(s)
+                      for j in self.controller.neighbour_weights}
+        est = (self.inboxes[Key(self.vessel, DISTURBANCE_ESTIMATE)].get(s)
+               if self.feedforward else None)
+        cmd = self.controller.update(stamp_to_s(s), eta, nu, neighbours, est)
+        return [Emission(self.output_key(), s, cmd)]
+
+
+ENGINES: dict[str, type[Engine]] = {
+    SimEngine.role: SimEngine, InjectorEngine.role: InjectorEngine,
+    ObserverEngine.role: ObserverEngine, ControllerEngine.role: ControllerEngine,
+}
+
+
+def scenario_engines(scenario: Scenario) -> list[Engine]:
+    """Every engine of a scenario, vessel by vessel, in role order."""
+    return [cls(scenario, v) for v in scenario.vessels for cls in ENGINES.values()]
+
+
+def expected_subscribers(scenario: Scenario, key: Key, *, recording: bool) -> int:
+    """How many graph nodes subscribe to ``key`` (plus the recorder when recording)."""
+    return int(recording) + sum(key in e.inboxes for e in scenario_engines(scenario))

@@ -1,0 +1,266 @@
+"""The thin rclpy wrapper shared by every role node: parameters, topics, lock-step plumbing.
+
+A node wraps one :class:`~vessel_formation.lockstep.Engine`. It
+
+* reads the scenario named by the ``scenario_file`` parameter (one source of truth) and
+  declares its run parameters with the scenario's values as defaults, so a params file or
+  ``-p`` overrides them; every parameter is validated at start-up (exit status 2 naming it);
+* subscribes to the engine's inputs and publishes its output on ``/<vessel>/<role>``;
+* waits (wall time) until every output has its expected subscribers and every input a
+  publisher, so nothing published in lock-step can be lost, then starts;
+* decodes messages, drops and counts the malformed (NaN/inf fields, stamps older than the
+  last one) with a warning naming the topic and field, and publishes the counts on
+  ``/diagnostics``;
+* exits by itself: 0 when its last step is out, 3 when an input has not arrived for
+  ``input_timeout_s`` (naming the topic and stamp it waits for) or discovery did not complete
+  within ``startup_timeout_s``.
+
+Pacing and waiting use a steady wall clock, never ROS time.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from vessel_formation.errors import ConfigError
+from vessel_formation.graph import ODOM
+from vessel_formation.lockstep import Emission, Engine, Key, expected_subscribers
+from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
+from vessel_formation.nodes.messages import (OdometryEncoder, WrenchEncoder, decode_odometry,
+                                             decode_wrench, stamp_of)
+from vessel_formation.scenario import Scenario, load_scenario
+
+#: Lossless lock-step QoS: reliable, keep-all (the writer waits rather than drop samples).
+DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE,
+                      history=HistoryPolicy.KEEP_ALL, depth=1)
+
+EXIT_OK = 0
+EXIT_BAD_PARAMETER = 2
+EXIT_TIMEOUT = 3
+
+MODES = ('lockstep', 'realtime')
+
+
+class StartupError(Exception):
+    """A parameter or the scenario is invalid; the message names the parameter."""
+
+
+def describe(text: str, *, read_only: bool = False, **kwargs: Any) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, read_only=read_only, **kwargs)
+
+
+class EngineNode(Node):
+    """Base of the role nodes; subclasses set ``ENGINE`` and may add parameters."""
+
+    ENGINE: type[Engine]
+    NODE_NAME: str
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(self.NODE_NAME, **kwargs)
+        self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.scenario = self._load_scenario()
+        self.vessel = self._vessel_param()
+        self.mode = self._param('mode', 'lockstep', 'lockstep: advance only when every input '
+                                'of the step has arrived (deterministic); realtime: paced by '
+                                'the wall clock with the latest inputs held')
+        if self.mode not in MODES:
+            raise StartupError(f'parameter mode: must be one of {list(MODES)} '
+                               f'(got {self.mode!r})')
+        self.input_timeout_s = self._positive('input_timeout_s', 10.0,
+                                              'give up (exit 3) after this long [s, wall time] '
+                                              'without the input the next step needs')
+        self.startup_timeout_s = self._positive('startup_timeout_s', 30.0,
+                                                'give up (exit 3) if the graph is not '
+                                                'connected after this long [s, wall time]')
+        self.recording = bool(self._param('recording', False, 'a recorder subscribes to every '
+                                          'topic: wait for it before the first step'))
+        self.scenario = self.configure(self.scenario)
+        try:
+            self.engine = self.ENGINE(self.scenario, self.vessel)
+        except (ConfigError, KeyError, ValueError) as err:
+            raise StartupError(str(err)) from err
+        self.exit_code: int | None = None
+        self.rejected: dict[str, int] = {}
+        self._ready = False
+        self._pending: list[Emission] = []
+        self._t_start = self._now()
+        self._t_progress = self._t_start
+        self._k_seen = self.engine.k
+        out = self.engine.output_key()
+        self._encode, msg_type = self._encoder(out)
+        self.publisher = self.create_publisher(msg_type, out.topic, DATA_QOS)
+        self._expected = expected_subscribers(self.scenario, out, recording=self.recording)
+        self.inputs = []
+        for key in self.engine.inboxes:
+            msg_cls = Odometry if key.role == ODOM else WrenchStamped
+            decode = decode_odometry if key.role == ODOM else decode_wrench
+            self.inputs.append(self.create_subscription(
+                msg_cls, key.topic, self._callback(key, decode), DATA_QOS))
+        self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(0.01, self._startup_check, clock=self.wall)
+        self.create_timer(0.25, self._watchdog, clock=self.wall)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self.wall)
+
+    # ------------------------------------------------------------------ parameters
+    def _param(self, name: str, default: Any, text: str, **kwargs: Any) -> Any:
+        return self.declare_parameter(name, default, describe(text, **kwargs)).value
+
+    def _positive(self, name: str, default: float, text: str) -> float:
+        value = self._param(name, default, text)
+        if not isinstance(value, (int, float)) or not value > 0:
+            raise StartupError(f'parameter {name}: must be a number > 0 (got {value!r})')
+        return float(value)
+
+    def _load_scenario(self) -> Scenario:
+        path = self._param('scenario_file', '', 'the scenario YAML every node of the run '
+                           'reads (models, disturbances, graph, gains)', read_only=True)
+        if not path:
+            raise StartupError('parameter scenario_file: required (a scenario YAML path)')
+        try:
+            scenario = load_scenario(Path(path))
+            duration = self._param('duration_s', 0.0, 'simulated time [s]; 0: the scenario\'s')
+            rate = self._param('rate_hz', 0.0, 'sample rate [Hz]; 0: the scenario\'s')
+            ff = self._param('feedforward', scenario.controller.feedforward,
+                             'controllers subtract the disturbance estimate from the command '
+                             '(a run-level setting: every node must agree)')
+            return scenario.with_overrides(duration_s=duration or None, rate_hz=rate or None,
+                                           feedforward=bool(ff))
+        except ConfigError as err:
+            raise StartupError(f'parameter scenario_file: {err}') from err
+
+    def _vessel_param(self) -> str:
+        default = self.get_namespace().strip('/').split('/')[-1]
+        vessel = self._param('vessel', default, 'the vessel this node serves (default: the '
+                             'last element of the node namespace)')
+        if vessel not in self.scenario.vessels:
+            raise StartupError(f'parameter vessel: {vessel!r} is not a vessel of '
+                               f'{self.scenario.source} {list(self.scenario.vessels)}')
+        return vessel
+
+    def configure(self, scenario: Scenario) -> Scenario:
+        """Role-specific parameters (overridden by subclasses); returns the scenario to run."""
+        return scenario
+
+    # ------------------------------------------------------------------ plumbing
+    def _now(self) -> float:
+        return self.wall.now().nanoseconds * 1e-9
+
+    def _encoder(self, key: Key) -> tuple[Callable[[Emission], Any], type]:
+        if key.role == ODOM:
+            enc = OdometryEncoder(key.vessel)
+            return (lambda em: enc(em.stamp_ns, *em.value)), Odometry
+        wenc = WrenchEncoder(key.vessel)
+        return (lambda em: wenc(em.stamp_ns, em.value)), WrenchStamped
+
+    def _callback(self, key: Key, decode: Callable[[Any], tuple[Any, str | None]]
+                  ) -> Callable[[Any], None]:
+        def on_message(msg: Any) -> None:
+            value, bad_field = decode(msg)
+            if bad_field is not None:
+                self._reject(key, f'non-finite {bad_field}')
+                return
+            out, reason = self.engine.on_input(key, stamp_of(msg), value)
+            if reason is not None:
+                self._reject(key, reason)
+            self._emit(out)
+        return on_message
+
+    def _reject(self, key: Key, reason: str) -> None:
+        label = f'{key.topic}: {reason}'
+        self.rejected[label] = self.rejected.get(label, 0) + 1
+        self.get_logger().warning(f'dropped a message on {label}',
+                                  throttle_duration_sec=1.0)
+
+    def _emit(self, emissions: list[Emission]) -> None:
+        if not self._ready:
+            self._pending.extend(emissions)
+            return
+        for em in emissions:
+            self.publish(em)
+        if self.engine.k != self._k_seen:
+            self._k_seen = self.engine.k
+            self._t_progress = self._now()
+        if self.engine.done and self.exit_code is None:
+            self._finish(EXIT_OK, 'run complete')
+
+    def publish(self, em: Emission) -> None:
+        self.publisher.publish(self._encode(em))
+
+    def _finish(self, code: int, why: str) -> None:
+        if code == EXIT_OK:
+            self.publisher.wait_for_all_acked(Duration(seconds=5.0))
+            self.get_logger().info(f'{why} ({self.engine.k} steps)')
+        else:
+            self.get_logger().error(why)
+        self.exit_code = code
+
+    # ------------------------------------------------------------------ timers
+    def _connection_gaps(self) -> list[str]:
+        gaps = []
+        have = self.publisher.get_subscription_count()
+        if have < self._expected:
+            gaps.append(f'{self.publisher.topic_name} has {have} of {self._expected} '
+                        'subscribers')
+        for sub in self.inputs:
+            if self.count_publishers(sub.topic_name) < 1:
+                gaps.append(f'{sub.topic_name} has no publisher')
+        return gaps
+
+    def _startup_check(self) -> None:
+        if self._ready or self.exit_code is not None:
+            return
+        gaps = self._connection_gaps()
+        if gaps:
+            if self._now() - self._t_start > self.startup_timeout_s:
+                self._finish(EXIT_TIMEOUT, 'the graph did not connect within '
+                             f'{self.startup_timeout_s:g} s: ' + '; '.join(gaps))
+            return
+        self._ready = True
+        self._t_progress = self._now()
+        pending, self._pending = self._pending, []
+        self._emit(self.engine.start() + pending)
+
+    def _watchdog(self) -> None:
+        if not self._ready or self.exit_code is not None:
+            return
+        if self._now() - self._t_progress > self.input_timeout_s:
+            waiting = ', '.join(f'{key.topic} at t={stamp / 1e9:.3f} s'
+                                for key, stamp in self.engine.missing())
+            self._finish(EXIT_TIMEOUT, f'no progress for {self.input_timeout_s:g} s at step '
+                         f'{self.engine.k}: waiting for {waiting}')
+
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if self.rejected else DiagnosticStatus.OK,
+            name=self.get_fully_qualified_name(),
+            message=f'step {self.engine.k} of {self.engine.clock.n_steps}',
+            values=[KeyValue(key=k, value=str(v)) for k, v in self.rejected.items()])
+        self.diagnostics.publish(DiagnosticArray(status=[status]))
+
+    @property
+    def finished(self) -> bool:
+        return self.exit_code is not None
+
+
+def override_gains(scenario: Scenario, vessel: str, method: str | None,
+                   gains: dict[str, Any]) -> Scenario:
+    """The scenario with ``vessel``'s observer method/gains replaced (node parameters)."""
+    spec = scenario.vessels[vessel]
+    m = parse_method(method) if method else spec.observer
+    base = gains_to_config(spec.gains if m == spec.observer else scenario.observer_gains[m])
+    base.update(gains)
+    new = replace(spec, observer=m, gains=gains_from_config(m, base, 'observer parameters'))
+    return replace(scenario, vessels={**scenario.vessels, vessel: new})
+

@@ -1,0 +1,23 @@
+"""``disturbance_injector``: publishes the vessel's true disturbance tau_d on
+``/<v>/disturbance_true``, one sample ahead of the odometry on ``/<v>/odom`` it follows."""
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from vessel_formation.lockstep import InjectorEngine
+from vessel_formation.nodes.base import EngineNode
+from vessel_formation.nodes.runner import run_node
+
+
+class DisturbanceInjectorNode(EngineNode):
+    ENGINE = InjectorEngine
+    NODE_NAME = 'disturbance_injector'
+
+
+def main(args: Any = None) -> int:
+    return run_node(lambda: DisturbanceInjectorNode(), args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,160 @@
+"""``recorder``: records every scenario topic of a run into a rosbag2 MCAP bag.
+
+Subscribes to ``/<v>/odom``, ``/<v>/control_wrench``, ``/<v>/disturbance_true`` and
+``/<v>/disturbance_estimate`` of every vessel with ``raw=True`` and writes the serialized
+messages unchanged (log time = header stamp), plus the effective scenario YAML on
+``/vessel_formation/scenario`` and in ``metadata.yaml`` custom data, so the bag is
+self-describing. In lock-step it closes the bag and exits 0 once every topic has its
+n_steps + 1 messages; on SIGINT/SIGTERM, or when inputs stop for ``input_timeout_s``, it closes
+the bag with everything received so far (exit 130 or 3), so the bag is always complete and valid.
+"""
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosbags.typesys import Stores, get_typestore
+
+from vessel_formation.bag import (ODOMETRY, SCENARIO_KEY, SCENARIO_TOPIC, STRING,
+                                  WRENCH_STAMPED, BagStreamWriter, QosPreset)
+from vessel_formation.errors import ConfigError, VesselFormationError
+from vessel_formation.graph import ODOM
+from vessel_formation.lockstep import Key, scenario_engines
+from vessel_formation.nodes.base import (DATA_QOS, EXIT_BAD_PARAMETER, EXIT_OK, EXIT_TIMEOUT,
+                                         StartupError, describe)
+from vessel_formation.nodes.messages import stamp_of_cdr
+from vessel_formation.nodes.runner import EXIT_INTERRUPTED, spin_until_finished
+from vessel_formation.scenario import load_scenario
+
+
+def scenario_keys(scenario: Any) -> list[Key]:
+    """Every stream the graph publishes: each engine's output, vessel by vessel."""
+    return [e.output_key() for e in scenario_engines(scenario)]
+
+
+class RecorderNode(Node):
+    """Subscribes to every scenario topic and streams the raw messages into one bag."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('recorder', **kwargs)
+        self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+
+        def param(name: str, default: Any, text: str) -> Any:
+            return self.declare_parameter(name, default, describe(text)).value
+
+        path = param('scenario_file', '', 'the run\'s scenario YAML')
+        out = param('out', '', 'output bag directory (must not exist unless force)')
+        force = bool(param('force', False, 'replace an existing output bag'))
+        duration = param('duration_s', 0.0, 'simulated time [s]; 0: the scenario\'s')
+        rate = param('rate_hz', 0.0, 'sample rate [Hz]; 0: the scenario\'s')
+        self.input_timeout_s = float(param('input_timeout_s', 10.0, 'close the bag and exit 3 '
+                                           'after this long [s, wall] without a message'))
+        self.startup_timeout_s = float(param('startup_timeout_s', 30.0, 'exit 3 if no '
+                                             'publisher appears within this long [s, wall]'))
+        if not path:
+            raise StartupError('parameter scenario_file: required (a scenario YAML path)')
+        if not out:
+            raise StartupError('parameter out: required (the bag directory to write)')
+        try:
+            scenario = load_scenario(Path(path)).with_overrides(
+                duration_s=duration or None, rate_hz=rate or None)
+        except ConfigError as err:
+            raise StartupError(f'parameter scenario_file: {err}') from err
+        self.expected = scenario.n_steps + 1
+        try:
+            self.writer: BagStreamWriter | None = BagStreamWriter(out, force=force)
+        except VesselFormationError as err:
+            raise StartupError(f'parameter out: {err}') from err
+        self.counts: dict[str, int] = {}
+        for key in scenario_keys(scenario):
+            msg_type, type_name = ((Odometry, ODOMETRY) if key.role == ODOM
+                                   else (WrenchStamped, WRENCH_STAMPED))
+            self.writer.add_topic(key.topic, type_name)
+            self.counts[key.topic] = 0
+            self.create_subscription(msg_type, key.topic, self._callback(key.topic), DATA_QOS,
+                                     raw=True)
+        self.writer.add_topic(SCENARIO_TOPIC, STRING, QosPreset.TRANSIENT_LOCAL)
+        text = scenario.to_yaml()
+        string_cls = get_typestore(Stores.ROS2_JAZZY).types[STRING]
+        self.writer.write(SCENARIO_TOPIC, 0, string_cls(data=text))
+        self.writer.set_custom_data(SCENARIO_KEY, text)
+        self.bag_path = Path(out)
+        self.exit_code: int | None = None
+        self._t_start = self._now()
+        self._t_last: float | None = None
+        self.create_timer(0.25, self._watchdog, clock=self.wall)
+
+    def _now(self) -> float:
+        return self.wall.now().nanoseconds * 1e-9
+
+    def _callback(self, topic: str) -> Callable[[bytes], None]:
+        def on_message(data: bytes) -> None:
+            if self.writer is None:
+                return
+            self.writer.write(topic, stamp_of_cdr(data), data)
+            self.counts[topic] += 1
+            self._t_last = self._now()
+            if self.counts[topic] == self.expected and all(
+                    c >= self.expected for c in self.counts.values()):
+                self.close(EXIT_OK, 'every topic complete')
+        return on_message
+
+    def _watchdog(self) -> None:
+        if self.exit_code is not None:
+            return
+        now = self._now()
+        if self._t_last is None:
+            if now - self._t_start > self.startup_timeout_s:
+                self.close(EXIT_TIMEOUT, f'no message within {self.startup_timeout_s:g} s')
+        elif now - self._t_last > self.input_timeout_s:
+            short = [f'{t} ({c}/{self.expected})' for t, c in self.counts.items()
+                     if c < self.expected]
+            self.close(EXIT_TIMEOUT, f'no message for {self.input_timeout_s:g} s; incomplete: '
+                       + ', '.join(short))
+
+    def close(self, code: int, why: str) -> None:
+        """Close the bag (it is complete and valid from here on) and set the exit status."""
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+            total = sum(self.counts.values())
+            log = self.get_logger().info if code == EXIT_OK else self.get_logger().error
+            log(f'{why}: wrote {self.bag_path} ({total} messages)')
+        if self.exit_code is None:
+            self.exit_code = code
+
+    @property
+    def finished(self) -> bool:
+        return self.exit_code is not None
+
+
+def main(args: Any = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RecorderNode()
+        spin_until_finished(node)
+        return EXIT_INTERRUPTED if node.exit_code is None else int(node.exit_code)
+    except StartupError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return EXIT_INTERRUPTED
+    finally:
+        if node is not None:
+            node.close(EXIT_INTERRUPTED, 'stopped')
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
+
