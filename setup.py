@@ -16,6 +16,10 @@ EXECUTABLES = {
     'formation_controller': 'vessel_formation.nodes.formation_controller:main',
     'recorder': 'vessel_formation.nodes.recorder:main',
     'run_plan': 'vessel_formation.cli.run_plan:main',
+    'reestimate': 'vessel_formation.cli.reestimate:main',
+    'bag_repair': 'vessel_formation.cli.bag_repair:main',
+    'bag_player': 'vessel_formation.nodes.bag_player:main',
+    'bench': 'vessel_formation.cli.bench:main',
 }
 
 setup(
