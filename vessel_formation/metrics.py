@@ -32,7 +32,7 @@ def _as_series(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def settling_time(t: np.ndarray, err_norm: np.ndarray, tol: float) -> float | None:
     """Stamp of the last sample with err_norm > tol (0.0 if none; None if the last one is)."""
     t, err_norm = _as_series(t, err_norm)
-    over = np.flatnonzero(err_norm > tol)
+    over = np.flatnonzero(~(err_norm <= tol))      # NaN counts as not settled
     if over.size == 0:
         return 0.0
     if over[-1] == t.size - 1:

@@ -317,26 +317,38 @@ class TsmoFamilyObserver(DisturbanceObserver):
             val += h * self._ke3 * (abs(p1) ** a1 + abs(p2) ** a1 + abs(p3) ** a1) / a1
         return val
 
+    def _residual(self, h: float, b: tuple[float, ...], p: tuple[float, ...]
+                  ) -> tuple[list[float], float, float, float]:
+        """Gradient M p + h f(p) - b of the potential, ||p||, h ke2/(||p||+eps), its scale."""
+        g = self.gains
+        m = self._m
+        p1, p2, p3 = p
+        nrm = math.sqrt(p1 * p1 + p2 * p2 + p3 * p3)
+        w = h * g.ke2 / (nrm + g.eps)
+        hk1 = h * g.ke1
+        f = [hk1 * x + w * x for x in p]
+        if self._ke3:
+            hk3 = h * self._ke3
+            f = [fi + hk3 * math.copysign(abs(x) ** g.alpha, x) for fi, x in zip(f, p)]
+        mp = [m[0] * p1 + m[1] * p2 + m[2] * p3, m[3] * p1 + m[4] * p2 + m[5] * p3,
+              m[6] * p1 + m[7] * p2 + m[8] * p3]
+        grad = [mp[j] + f[j] - b[j] for j in range(3)]
+        scale = max(abs(x) for x in (*b, *mp, *f))
+        return grad, nrm, w, scale
+
     def _solve_smooth(self, h: float, b_vec: np.ndarray, Pi0: np.ndarray) -> np.ndarray:
         g = self.gains
         m = self._m
         b = tuple(float(x) for x in b_vec)
-        p = [float(x) for x in Pi0]
-        scale = max(abs(b[0]), abs(b[1]), abs(b[2])) + 1e-300
+        p = tuple(float(x) for x in Pi0)
         hk1, hk2, hk3, eps, alpha = h * g.ke1, h * g.ke2, h * self._ke3, g.eps, g.alpha
-        floor = 1e-12 * (scale + 1.0)
+        floor = 1e-12 * (max(abs(x) for x in b) + 1.0)
+        grad, nrm, w, scale = self._residual(h, b, p)
         for _ in range(100):
-            p1, p2, p3 = p
-            nrm = math.sqrt(p1 * p1 + p2 * p2 + p3 * p3)
-            w = hk2 / (nrm + eps)
-            f = [hk1 * x + w * x for x in p]
-            if hk3:
-                f = [fi + hk3 * math.copysign(abs(x) ** alpha, x) for fi, x in zip(f, p)]
-            grad = [m[0] * p1 + m[1] * p2 + m[2] * p3 + f[0] - b[0],
-                    m[3] * p1 + m[4] * p2 + m[5] * p3 + f[1] - b[1],
-                    m[6] * p1 + m[7] * p2 + m[8] * p3 + f[2] - b[2]]
-            if max(abs(grad[0]), abs(grad[1]), abs(grad[2])) <= 1e-15 * scale:
+            r0 = max(abs(grad[0]), abs(grad[1]), abs(grad[2]))
+            if r0 <= 4e-16 * scale:
                 break
+            p1, p2, p3 = p
             # Hessian: M + h ke1 I + h ke2 (I/(n+eps) - p p^T/(n (n+eps)^2)) + h ke3 diag(...)
             # (the ke3 curvature is capped where |Pi_j| -> 0; any SPD matrix gives a descent
             # direction and the line search keeps the iteration convergent)
@@ -359,19 +371,24 @@ class TsmoFamilyObserver(DisturbanceObserver):
             s3 = y3 / l33
             s2 = (y2 - l32 * s3) / l22
             s1 = (y1 - l21 * s2 - l31 * s3) / l11
-            phi0 = self._potential(h, b, (p1, p2, p3))
+            # Step acceptance: Armijo on the potential, or a smaller residual (near the
+            # solution the potential's decrease is below its rounding and only the residual
+            # still tells progress).
+            phi0 = self._potential(h, b, p)
             slope = grad[0] * s1 + grad[1] * s2 + grad[2] * s3
             t = 1.0
-            while t > 1e-12:
+            while True:
                 trial = (p1 + t * s1, p2 + t * s2, p3 + t * s3)
-                if self._potential(h, b, trial) <= phi0 + 1e-4 * t * slope:
+                tgrad, tnrm, tw, tscale = self._residual(h, b, trial)
+                if max(abs(x) for x in tgrad) < r0 or \
+                        self._potential(h, b, trial) <= phi0 + 1e-4 * t * slope:
                     break
                 t *= 0.5
-            new = [p1 + t * s1, p2 + t * s2, p3 + t * s3]
-            big = max(abs(p1), abs(p2), abs(p3))
-            done = max(abs(new[0] - p1), abs(new[1] - p2), abs(new[2] - p3)) <= 1e-16 * (1 + big)
-            p = new
-            if done:
+                if t < 1e-12:
+                    return np.array(p)       # no representable progress: p is the solution
+            moved = max(abs(trial[0] - p1), abs(trial[1] - p2), abs(trial[2] - p3))
+            p, grad, nrm, w, scale = trial, tgrad, tnrm, tw, tscale
+            if moved <= 1e-17 * (1.0 + max(abs(x) for x in p)):
                 break
         return np.array(p)
 

@@ -44,6 +44,7 @@ class VesselSpec:
     disturbance_bound: float    # pi_i of Assumption 1 [N] (given, or sampled sup ||tau_d||)
     observer: ObserverMethod
     gains: Any                  # TsmoGains | EcdoGains | FtdoGains
+    bound_given: bool = True    # False: disturbance_bound was sampled over the run's duration
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,10 @@ class Scenario:
         out = self
         if duration_s is not None:
             out = replace(out, duration_s=_duration(duration_s, '--duration'))
+            out = replace(out, vessels={  # a sampled bound must cover the new duration
+                name: spec if spec.bound_given else replace(
+                    spec, disturbance_bound=sup_norm(spec.disturbance, out.duration_s))
+                for name, spec in out.vessels.items()})
         if rate_hz is not None:
             out = replace(out, rate_hz=_rate(rate_hz, '--rate'))
         if lag_compensation is not None:
@@ -207,7 +212,8 @@ def _vessel(name: str, cfg: Any, *, duration_s: float, source: str | None,
         gains = gains_from_config(method, merged, f'{where}.observer')
     return VesselSpec(name=name, model=model, eta0=eta0, nu0=nu0,
                       offset=np.array([off[0], off[1], 0.0]), disturbance=disturbance,
-                      disturbance_bound=bound, observer=method, gains=gains)
+                      disturbance_bound=bound, observer=method, gains=gains,
+                      bound_given='disturbance_bound' in cfg)
 
 
 def scenario_from_config(cfg: Any, *, source: str | None = None) -> Scenario:
