@@ -1,0 +1,236 @@
+"""Launch-free integration tests: the node classes spun inside pytest on a private domain."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from conftest import spin_until
+
+rclpy = pytest.importorskip('rclpy')
+
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from vessel_formation.graph import ODOM  # noqa: E402
+from vessel_formation.lockstep import ENGINES  # noqa: E402
+from vessel_formation.nodes.base import DATA_QOS, EXIT_TIMEOUT, StartupError  # noqa: E402
+from vessel_formation.nodes.disturbance_injector import DisturbanceInjectorNode  # noqa: E402
+from vessel_formation.nodes.formation_controller import FormationControllerNode  # noqa: E402
+from vessel_formation.nodes.messages import (OdometryEncoder, decode_odometry,  # noqa: E402
+                                             decode_wrench, stamp_of)
+from vessel_formation.nodes.observer import ObserverNode  # noqa: E402
+from vessel_formation.nodes.vessel_sim import VesselSimNode  # noqa: E402
+from vessel_formation.scenario import load_scenario  # noqa: E402
+from vessel_formation.simulation import run_scenario  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / 'config' / 'paper_formation.yaml'
+NODE_CLASSES = {'vessel_sim': VesselSimNode, 'disturbance_injector': DisturbanceInjectorNode,
+                'observer': ObserverNode, 'formation_controller': FormationControllerNode}
+assert set(NODE_CLASSES) == set(ENGINES)
+
+
+class Collector:
+    """A plain node recording every scenario topic it hears (stands in for the recorder)."""
+
+    def __init__(self, ctx: Any, vessels: list[str]) -> None:
+        self.node = rclpy.create_node('collector', context=ctx)
+        self.got: dict[tuple[str, str], dict[int, Any]] = {}
+        for v in vessels:
+            self._sub(v, ODOM, Odometry, decode_odometry)
+            for role in ('control_wrench', 'disturbance_true', 'disturbance_estimate'):
+                self._sub(v, role, WrenchStamped, decode_wrench)
+
+    def _sub(self, v: str, role: str, cls: type, decode: Any) -> None:
+        store = self.got.setdefault((v, role), {})
+
+        def cb(msg: Any) -> None:
+            store[stamp_of(msg)] = decode(msg)[0]
+        self.node.create_subscription(cls, f'/{v}/{role}', cb, DATA_QOS)
+
+    def series(self, v: str, role: str) -> list[Any]:
+        store = self.got[(v, role)]
+        return [store[s] for s in sorted(store)]
+
+
+def make_nodes(ctx: Any, scenario_file: Path, **params: Any) -> list[Any]:
+    scenario = load_scenario(scenario_file)
+    overrides = [Parameter('scenario_file', value=str(scenario_file))]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    return [cls(context=ctx, namespace=f'/{v}', parameter_overrides=overrides)
+            for v in scenario.vessels for cls in NODE_CLASSES.values()]
+
+
+@pytest.fixture
+def graph(ros_context: Any):
+    """Factory: nodes of a scenario + a collector in one executor; torn down in order."""
+    made: list[Any] = []
+    executor = SingleThreadedExecutor(context=ros_context)
+
+    def build(scenario_file: Path = PAPER, collect: bool = True, **params: Any):
+        nodes = make_nodes(ros_context, scenario_file, recording=collect, **params)
+        collector = Collector(ros_context, list(load_scenario(scenario_file).vessels)) \
+            if collect else None
+        for n in nodes + ([collector.node] if collector else []):
+            executor.add_node(n)
+            made.append(n)
+        return nodes, collector, executor
+
+    yield build
+    executor.shutdown()
+    for n in made:
+        n.destroy_node()
+
+
+def test_node_graph_equals_in_process_simulation(graph) -> None:
+    nodes, col, ex = graph(duration_s=2.0)
+    assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
+    assert [n.exit_code for n in nodes] == [0] * len(nodes)
+    spin_until(ex, lambda: all(len(col.got[(v, 'disturbance_estimate')]) == 201
+                               for v in ('vessel_1', 'vessel_2', 'vessel_3')), 5.0)
+    ref = run_scenario(load_scenario(PAPER).with_overrides(duration_s=2.0))
+    for v, track in ref.items():
+        odom = col.series(v, ODOM)
+        assert len(odom) == 201
+        nu = np.array([o[1] for o in odom])
+        xy = np.array([o[0][:2] for o in odom])
+        est = np.array(col.series(v, 'disturbance_estimate'))
+        tau = np.array(col.series(v, 'control_wrench'))
+        assert np.abs(nu - track.nu).max() <= 1e-12
+        assert np.abs(xy - track.eta[:, :2]).max() <= 1e-12
+        assert np.abs(est - track.tau_hat).max() <= 1e-12
+        assert np.abs(tau - track.tau).max() <= 1e-12
+        assert np.abs(est).max() > 0.1          # the comparison is not between zeros
+
+
+def _chain_scenario(tmp_path: Path) -> Path:
+    """The paper scenario on a chain graph: 1 -> 2 -> 3 (vessel_3 does not hear the leader)."""
+    cfg = yaml.safe_load(PAPER.read_text())
+    cfg['graph']['neighbours'] = {'vessel_2': {'vessel_1': 1.0}, 'vessel_3': {'vessel_2': 1.0}}
+    path = tmp_path / 'chain.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def test_controllers_subscribe_to_exactly_their_graph_neighbours(graph, tmp_path) -> None:
+    nodes, _, ex = graph(_chain_scenario(tmp_path), collect=False, duration_s=0.5)
+    spin_until(ex, lambda: False, 0.5)
+    probe = nodes[0]
+    expected = {'vessel_1': {'/vessel_1/odom'},
+                'vessel_2': {'/vessel_2/odom', '/vessel_1/odom'},
+                'vessel_3': {'/vessel_3/odom', '/vessel_2/odom'}}
+    for v, topics in expected.items():
+        subs = probe.get_subscriber_names_and_types_by_node('formation_controller', f'/{v}')
+        odom_topics = {name for name, types in subs if 'nav_msgs/msg/Odometry' in types}
+        assert odom_topics == topics
+        # and the ROS graph agrees from the topics' side
+        for j in ('vessel_1', 'vessel_2', 'vessel_3'):
+            infos = probe.get_subscriptions_info_by_topic(f'/{j}/odom')
+            hears = any(i.node_name == 'formation_controller' and i.node_namespace == f'/{v}'
+                        for i in infos)
+            assert hears == (f'/{j}/odom' in topics)
+
+
+def _node(nodes: list[Any], vessel: str, name: str) -> Any:
+    return next(n for n in nodes if n.get_namespace() == f'/{vessel}' and n.get_name() == name)
+
+
+def test_dead_node_is_reported_and_its_dependants_exit_within_timeout(graph) -> None:
+    nodes, _, ex = graph(collect=False, duration_s=5.0, input_timeout_s=1.0)
+    victim = _node(nodes, 'vessel_2', 'formation_controller')
+    assert spin_until(ex, lambda: victim.engine.k >= 50, 30.0)
+    ex.remove_node(victim)                       # the node dies: no more commands for vessel_2
+    victim.destroy_node()
+    nodes.remove(victim)
+    assert spin_until(ex, lambda: all(n.finished for n in nodes), 30.0)
+    codes = {(n.get_namespace(), n.get_name()): n.exit_code for n in nodes}
+    # the leader hears nobody: it completes; everything downstream of vessel_2 stalls
+    assert all(c == 0 for (ns, _), c in codes.items() if ns == '/vessel_1')
+    assert all(c == EXIT_TIMEOUT for (ns, _), c in codes.items() if ns != '/vessel_1')
+    sim2 = _node(nodes, 'vessel_2', 'vessel_sim')
+    assert [k.topic for k, _ in sim2.engine.missing()] == ['/vessel_2/control_wrench']
+    ctrl3 = _node(nodes, 'vessel_3', 'formation_controller')
+    assert [k.topic for k, _ in ctrl3.engine.missing()] == ['/vessel_2/odom']
+
+
+def test_feedforward_controller_reports_the_missing_estimate(graph) -> None:
+    nodes, _, ex = graph(collect=False, duration_s=30.0, input_timeout_s=1.0, feedforward=True)
+    victim = _node(nodes, 'vessel_2', 'observer')
+    ctrl = _node(nodes, 'vessel_2', 'formation_controller')
+    assert spin_until(ex, lambda: ctrl.engine.k >= 20, 30.0)
+    ex.remove_node(victim)
+    victim.destroy_node()
+    nodes.remove(victim)
+    assert spin_until(ex, lambda: ctrl.finished, 10.0)
+    assert ctrl.exit_code == EXIT_TIMEOUT
+    assert [k.topic for k, _ in ctrl.engine.missing()] == ['/vessel_2/disturbance_estimate']
+
+
+def test_nan_and_stale_messages_are_dropped_and_counted(graph, ros_context) -> None:
+    nodes, col, ex = graph(duration_s=1.0)
+    obs = _node(nodes, 'vessel_3', 'observer')
+    # a hostile publisher on the observer's odometry topic
+    bad = rclpy.create_node('hostile', context=ros_context)
+    pub = bad.create_publisher(Odometry, '/vessel_3/odom', DATA_QOS)
+    ex.add_node(bad)
+    enc = OdometryEncoder('vessel_3')
+    assert spin_until(ex, lambda: obs.engine.k >= 10, 30.0)
+    msg = enc(obs.engine.clock.stamp(obs.engine.k + 50), np.zeros(3), np.array([np.nan, 0, 0]))
+    pub.publish(msg)
+    stale = enc(0, np.zeros(3), np.zeros(3))
+    pub.publish(stale)
+    assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
+    assert all(n.exit_code == 0 for n in nodes)
+    assert obs.rejected.get('/vessel_3/odom: non-finite twist.twist.linear.x') == 1
+    assert obs.rejected.get('/vessel_3/odom: stamp older than the last one', 0) \
+        + obs.rejected.get('/vessel_3/odom: duplicate stamp', 0) >= 1
+    # the state was not corrupted: the estimates equal the undisturbed in-process run
+    ref = run_scenario(load_scenario(PAPER).with_overrides(duration_s=1.0))
+    spin_until(ex, lambda: len(col.got[('vessel_3', 'disturbance_estimate')]) == 101, 5.0)
+    est = np.array(col.series('vessel_3', 'disturbance_estimate'))
+    assert np.abs(est - ref['vessel_3'].tau_hat).max() <= 1e-12
+    ex.remove_node(bad)
+    bad.destroy_node()
+
+
+@pytest.mark.parametrize('params, needle', [
+    ({'input_timeout_s': -1.0}, 'parameter input_timeout_s'),
+    ({'mode': 'warp'}, 'parameter mode'),
+    ({'vessel': 'vessel_9'}, 'parameter vessel'),
+    ({'scenario_file': '/nonexistent.yaml'}, 'parameter scenario_file'),
+    ({'rate_hz': 300.0}, 'rate'),
+])
+def test_bad_parameters_fail_at_start_naming_the_parameter(ros_context, params, needle
+                                                           ) -> None:
+    overrides = [Parameter('scenario_file', value=str(PAPER))]
+    overrides = [p for p in overrides if p.name not in params]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    with pytest.raises(StartupError, match=needle):
+        ObserverNode(context=ros_context, namespace='/vessel_1', parameter_overrides=overrides)
+
+
+def test_bad_observer_gains_fail_naming_the_parameter(ros_context) -> None:
+    overrides = [Parameter('scenario_file', value=str(PAPER)), Parameter('p', value=103)]
+    with pytest.raises(StartupError, match='p'):
+        ObserverNode(context=ros_context, namespace='/vessel_1', parameter_overrides=overrides)
+    overrides = [Parameter('scenario_file', value=str(PAPER)), Parameter('method', value='x')]
+    with pytest.raises(StartupError, match='unknown observer'):
+        ObserverNode(context=ros_context, namespace='/vessel_1', parameter_overrides=overrides)
+
+
+def test_parameters_are_declared_with_descriptions(ros_context) -> None:
+    node = ObserverNode(context=ros_context, namespace='/vessel_1',
+                        parameter_overrides=[Parameter('scenario_file', value=str(PAPER))])
+    try:
+        names = [n for n in node._parameters if n != 'use_sim_time']
+        assert {'scenario_file', 'mode', 'input_timeout_s', 'method', 'ke1', 'ke2'} <= set(names)
+        for desc in node.describe_parameters(names):
+            assert desc.description, desc.name
+        assert node.get_parameter('ke2').value == 100.25
+    finally:
+        node.destroy_node()
