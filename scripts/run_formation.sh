@@ -91,7 +91,10 @@ while read -r ns exe; do
   start "$ns/$exe" ros2 run vessel_formation "$exe" --ros-args -r "__ns:=$ns" --params-file "$params"
 done <<<"$nodes"
 
+# Wait for every node. When one fails, the others notice the missing input and exit by
+# themselves within --timeout (reporting what they wait for); a watchdog stops any that don't.
 failed=0
+watchdog=""
 live=("${pids[@]}")
 while ((${#live[@]} > 0)); do
   rc=0
@@ -103,11 +106,16 @@ while ((${#live[@]} > 0)); do
     for i in "${!pids[@]}"; do
       [[ ${pids[$i]} == "${done_pid:-}" ]] && echo "run_formation: ${names[$i]} failed (exit $rc)" >&2
     done
-    failed=$rc
-    stop_all
-    break
+    if ((failed == 0)); then
+      failed=$rc
+      trap 'echo "run_formation: nodes still running after a failure; stopping them" >&2;
+            stop_all; rm -rf "$work"; exit 1' USR1
+      ( sleep "$(( ${timeout%.*} + 15 ))"; kill -USR1 $$ ) 2>/dev/null &
+      watchdog=$!
+    fi
   fi
 done
+[[ -n $watchdog ]] && kill "$watchdog" 2>/dev/null
 rm -rf "$work"
 if ((failed != 0)); then exit 1; fi
 [[ -n $out ]] && echo "run_formation: recorded $out" >&2

@@ -1,0 +1,143 @@
+"""End to end: scripts/run_formation.sh starts every node with `ros2 run`, one process each."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vessel_formation.bag import read_run_bag
+from vessel_formation.cli import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / 'config' / 'paper_formation.yaml'
+SCRIPT = ROOT / 'scripts' / 'run_formation.sh'
+FIELDS = ('eta', 'nu', 'tau', 'tau_d', 'tau_hat')
+
+
+def _tagged_env(domain: int) -> tuple[dict[str, str], str]:
+    tag = uuid.uuid4().hex
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               VF_TEST_RUN_TAG=tag)
+    return env, tag
+
+
+def _processes_with(tag: str) -> list[int]:
+    """Pids of live processes whose environment carries ``tag`` (the run's processes)."""
+    found = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if f'VF_TEST_RUN_TAG={tag}'.encode() in (entry / 'environ').read_bytes():
+                status = (entry / 'status').read_text()
+                if 'State:\tZ' not in status:
+                    found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
+def _wait_gone(tag: str, timeout_s: float) -> list[int]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        left = _processes_with(tag)
+        if not left:
+            return []
+        time.sleep(0.1)
+    return _processes_with(tag)
+
+
+def _run(args: list[str], env: dict[str, str], timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run(['bash', str(SCRIPT), *args], env=env, capture_output=True,
+                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+
+
+def test_script_run_equals_simulate_and_repeats_bit_for_bit(tmp_path: Path, ros_domain: int
+                                                            ) -> None:
+    env, tag = _tagged_env(ros_domain)
+    a, b, ref = tmp_path / 'a', tmp_path / 'b', tmp_path / 'ref'
+    for out in (a, b):
+        proc = _run([str(PAPER), '--duration', '1', '--out', str(out)], env)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    assert _wait_gone(tag, 5.0) == []
+    assert simulate.main([str(PAPER), '--duration', '1', '--out', str(ref), '--quiet']) == 0
+    ra, rb, rr = (read_run_bag(p) for p in (a, b, ref))
+    assert set(ra.tracks) == {'vessel_1', 'vessel_2', 'vessel_3'}
+    for v in ra.tracks:
+        assert ra.tracks[v].stamp_ns.size == 101
+        for f in FIELDS:
+            x, y, z = (getattr(r.tracks[v], f) for r in (ra, rb, rr))
+            assert np.array_equal(x, y), (v, f)               # two script runs: identical
+            assert np.abs(x - z).max() <= 1e-12, (v, f)       # script run == in-process run
+    assert 'paper_formation' in ra.scenario_yaml
+
+
+def test_sigint_stops_every_node_and_leaves_a_valid_bag(tmp_path: Path, ros_domain: int
+                                                        ) -> None:
+    env, tag = _tagged_env(ros_domain)
+    out = tmp_path / 'cut'
+    proc = subprocess.Popen(['bash', str(SCRIPT), str(PAPER), '--duration', '600', '--out',
+                             str(out)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        _wait_recording(tmp_path, 'cut', proc, 1_000_000)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-3000:]
+    assert _wait_gone(tag, 10.0) == [], 'no orphan processes'
+    run = read_run_bag(out)                 # complete and valid after the interruption
+    n = {v: t.stamp_ns.size for v, t in run.tracks.items()}
+    assert min(n.values()) > 10
+
+
+def _wait_recording(tmp_path: Path, name: str, proc: subprocess.Popen, size: int) -> None:
+    """Block until the recorder's partial bag has grown past ``size`` bytes (run under way)."""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        partial = list(tmp_path.glob(f'{name}.partial-*/{name}/*.mcap'))
+        if partial and partial[0].stat().st_size > size:
+            return
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.stderr.read()[-3000:]
+    raise AssertionError('the run did not get going within 120 s')
+
+
+def test_killed_node_fails_the_run_with_a_report(tmp_path: Path, ros_domain: int) -> None:
+    env, tag = _tagged_env(ros_domain)
+    proc = subprocess.Popen(['bash', str(SCRIPT), str(PAPER), '--duration', '600',
+                             '--timeout', '2', '--out', str(tmp_path / 'k')], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+    try:
+        _wait_recording(tmp_path, 'k', proc, 1_000_000)
+        victim = None
+        for pid in _processes_with(tag):
+            try:
+                cmd = (Path('/proc') / str(pid) / 'cmdline').read_bytes().split(b'\0')
+            except OSError:
+                continue
+            if any(c.endswith(b'lib/vessel_formation/formation_controller') for c in cmd) \
+                    and b'__ns:=/vessel_2' in cmd:
+                victim = pid
+        assert victim is not None
+        os.kill(victim, signal.SIGKILL)
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    assert 'formation_controller failed' in err, err[-3000:]
+    # the others report the missing input themselves and exit within the timeout
+    assert 'waiting for /vessel_2/control_wrench' in err, err[-3000:]
+    assert 'waiting for /vessel_2/odom' in err, err[-3000:]
+    assert _wait_gone(tag, 10.0) == []
+    assert read_run_bag(tmp_path / 'k').tracks['vessel_2'].stamp_ns.size > 10
