@@ -53,14 +53,15 @@ import os
 import re
 import shutil
 import struct
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from contextlib import suppress
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import cache
+from io import BytesIO
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from rosbags.interfaces import (
@@ -73,6 +74,7 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import storage_mcap as _rosbags_mcap
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
@@ -381,6 +383,55 @@ def _remove(path: Path) -> None:
         path.unlink(missing_ok=True)
 
 
+_MESSAGE_RECORD = struct.Struct('<BQHIQQ')  # opcode, length, channel, sequence, log, publish
+_CHUNK_LIMIT = 2**20                            # rosbags' chunk size [bytes of records]
+
+
+class _McapStorage(_rosbags_mcap.McapWriter):
+    """rosbags' MCAP storage writer, plus the channel metadata rosbag2 itself writes.
+
+    rosbag2's MCAP plugin stores two channel metadata keys, ``offered_qos_profiles`` and
+    ``topic_type_hash`` (the type's RIHS01 hash, which its reader uses to match types);
+    rosbags 0.11 writes only the first. This subclass writes both: the hash is the
+    connection's digest, computed by rosbags from the type (the value metadata.yaml stores as
+    ``type_description_hash``). :meth:`write` emits the same message record as rosbags, packed
+    in one call (it runs once per message).
+    """
+
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None:
+        meta = BytesIO()
+        _rosbags_mcap.write_string(meta, 'offered_qos_profiles')
+        _rosbags_mcap.write_string(meta, offered_qos_profiles)
+        if connection.digest:
+            _rosbags_mcap.write_string(meta, 'topic_type_hash')
+            _rosbags_mcap.write_string(meta, connection.digest)
+        ext = connection.ext
+        encoding = getattr(ext, 'serialization_format', 'cdr')
+        self.channels.append(_rosbags_mcap.Channel(connection.id, connection.msgtype,
+                                                   connection.topic, encoding, meta.getvalue()))
+        self.channel_stats[connection.id] = 0
+        _rosbags_mcap.write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
+        size = data.nbytes if isinstance(data, memoryview) else len(data)
+        if timestamp < self.message_start_time:
+            self.message_start_time = timestamp
+        if timestamp > self.message_end_time:
+            self.message_end_time = timestamp
+        self.channel_stats[connection.id] += 1
+        chunk = self.chunk
+        if timestamp < chunk.message_start_time:
+            chunk.message_start_time = timestamp
+        if timestamp > chunk.message_end_time:
+            chunk.message_end_time = timestamp
+        bio = chunk.bio
+        chunk.msgs[connection.id].append((timestamp, bio.tell()))
+        bio.write(_MESSAGE_RECORD.pack(0x05, 22 + size, connection.id, 0, timestamp, timestamp))
+        bio.write(data)
+        if bio.tell() > _CHUNK_LIMIT:
+            self.close_chunk()
+
+
 class BagStreamWriter:
     """Incremental writer of one rosbag2 MCAP bag (for live recording).
 
@@ -406,6 +457,9 @@ class BagStreamWriter:
         self._writer: Writer | None = Writer(self._partial / self.path.name,
                                              version=BAG_VERSION,
                                              storage_plugin=StoragePlugin.MCAP)
+        # our storage class (topic_type_hash), for this writer only
+        self._writer.STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS,  # type: ignore[misc]
+                                        StoragePlugin.MCAP: _McapStorage}
         try:
             self._writer.open()
         except BaseException:
@@ -437,6 +491,31 @@ class BagStreamWriter:
         conn = writer.add_connection(topic, msgtype, typestore=_typestore(),
                                      serialization_format='cdr',
                                      offered_qos_profiles=[_QOS[preset]])
+        self._topics[topic] = (conn, msgtype)
+
+    def add_topic_definition(self, topic: str, msgtype: str, *, msgdef: str, rihs01: str,
+                             qos_profiles: Sequence[Qos] = (),
+                             serialization_format: str = 'cdr') -> None:
+        """Register ``topic`` with an explicit message definition, hash and offered QoS.
+
+        For copying topics of any type from another bag (:func:`repair_bag`): ``msgdef`` is
+        the rosbag2 message definition text (``ros2msg`` or ``ros2idl``), ``rihs01`` its
+        ``RIHS01_...`` type hash. Messages are then written as CDR bytes.
+        """
+        writer = self._open_writer()
+        if not isinstance(topic, str) or not topic.startswith('/'):
+            raise ConfigError('topic', 'must be an absolute topic name', value=topic)
+        if topic in self._topics:
+            raise BagError(f'{self.path}: topic {topic} added twice')
+        if not isinstance(rihs01, str) or not rihs01.startswith('RIHS01_'):
+            raise ConfigError(f'topics.{topic}.rihs01', 'must be a RIHS01_ type hash',
+                              value=rihs01)
+        try:
+            conn = writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01=rihs01,
+                                         serialization_format=serialization_format,
+                                         offered_qos_profiles=list(qos_profiles))
+        except WriterError as err:
+            raise BagError(f'{self.path}: cannot add topic {topic} ({msgtype}): {err}') from err
         self._topics[topic] = (conn, msgtype)
 
     def set_custom_data(self, key: str, value: str) -> None:
@@ -617,25 +696,217 @@ def _stamps_of(rows: np.ndarray) -> np.ndarray:
     return rows[:, 0].astype(np.int64) * _NS + rows[:, 1].astype(np.int64)
 
 
+# Decoding. The reference is rosbags' deserializer (:func:`_decode_slow`); the fast path reads
+# the same fields straight from the CDR bytes with numpy, for all messages of a topic at once,
+# and declines (returns None) whenever a message does not have the expected little-endian
+# layout, so the reference decides (and names the problem).
+
+#: fields kept per type: doubles counted from the first double after the header strings
+_ODOM_COLS = (0, 1, 3, 4, 5, 6, 43, 44, 48)  # position x y; orientation x y z w; u v; r
+_ODOM_DOUBLES = 85                            # pose 7 + cov 36, twist 6 + cov 36
+_WRENCH_COLS = (0, 1, 5)                      # force x y; torque z
+_WRENCH_DOUBLES = 6
+_BYTES4 = np.arange(4)
+_BYTES8 = np.arange(8)
+
+
+class _Payloads(NamedTuple):
+    """The CDR payloads of one topic, in order: ``buf[start[k]:start[k] + length[k]]``."""
+
+    buf: np.ndarray       # uint8
+    start: np.ndarray     # int64
+    length: np.ndarray    # int64
+
+    @classmethod
+    def of(cls, items: Sequence[bytes | memoryview]) -> _Payloads:
+        length = np.fromiter((memoryview(x).nbytes for x in items), dtype=np.int64,
+                             count=len(items))
+        start = np.zeros(len(items), dtype=np.int64)
+        np.cumsum(length[:-1], out=start[1:])
+        return cls(np.frombuffer(b''.join(items), dtype=np.uint8), start, length)
+
+    def __len__(self) -> int:
+        return int(self.start.size)
+
+    def items(self) -> Iterator[bytes]:
+        for s, n in zip(self.start.tolist(), self.length.tolist()):
+            yield self.buf[s:s + n].tobytes()
+
+
+def _decode_slow(payloads: _Payloads, msgtype: str) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps [ns], values) of Odometry or WrenchStamped messages, via rosbags."""
+    deserialize = _typestore().deserialize_cdr
+    row = _odom_row if msgtype == ODOMETRY else _wrench_row
+    width = 2 + (len(_ODOM_COLS) if msgtype == ODOMETRY else len(_WRENCH_COLS))
+    rows = np.array([row(deserialize(raw, msgtype)) for raw in payloads.items()],
+                    dtype=np.float64).reshape(-1, width)
+    return _stamps_of(rows), np.ascontiguousarray(rows[:, 2:])
+
+
+def _gather(buf: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
+    """One little-endian value of ``dtype`` at each byte offset ``at``."""
+    width = np.dtype(dtype).itemsize
+    return buf[at[:, None] + np.arange(width)].view(dtype)[:, 0]
+
+
+def _aligned(body: np.ndarray, at: np.ndarray, size: int) -> np.ndarray:
+    """CDR alignment: offsets are aligned relative to the body (after the 4-byte header)."""
+    return body + (at - body + size - 1) // size * size
+
+
+def _decode_fast(payloads: _Payloads, msgtype: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """As :func:`_decode_slow`, vectorised; None if any message is not plain CDR_LE."""
+    buf, start, length = payloads
+    n = start.size
+    if n == 0 or int(length.min()) < 20:
+        return None
+    end = start + length
+    if not (np.all(buf[start] == 0) and np.all(buf[start + 1] == 1)):
+        return None                               # not little-endian plain CDR
+    body = start + 4
+    sec = _gather(buf, body, '<i4').astype(np.int64)
+    nanosec = _gather(buf, body + 4, '<u4').astype(np.int64)
+    at = body + 8                                 # frame_id: uint32 length, then the bytes
+    for i in range(2 if msgtype == ODOMETRY else 1):   # frame_id [, child_frame_id]
+        if i:
+            at = _aligned(body, at, 4)
+        if np.any(at + 4 > end):
+            return None
+        at = at + 4 + _gather(buf, at, '<u4').astype(np.int64)
+    cols, count = ((_ODOM_COLS, _ODOM_DOUBLES) if msgtype == ODOMETRY
+                   else (_WRENCH_COLS, _WRENCH_DOUBLES))
+    first = _aligned(body, at, 8)
+    if np.any(first + 8 * count > end):
+        return None
+    values = np.empty((n, len(cols)))
+    for j, col in enumerate(cols):
+        values[:, j] = _gather(buf, first + 8 * col, '<f8')
+    return sec * _NS + nanosec, values
+
+
+def _decode(payloads: _Payloads, msgtype: str) -> tuple[np.ndarray, np.ndarray]:
+    fast = _decode_fast(payloads, msgtype)
+    return fast if fast is not None else _decode_slow(payloads, msgtype)
+
+
+# Raw messages. The reference is rosbags' reader; the fast path locates the messages of the
+# one MCAP file of a bag through the message index records that follow each (uncompressed)
+# chunk, checks every indexed record, and declines (None) whenever anything is unusual, so
+# the reference handles it.
+
+_MAGIC = b'\x89MCAP0\r\n'
+_RECORD = struct.Struct('<BQ')              # opcode, body length
+_CHUNK_HEAD = struct.Struct('<QQQII')       # start, end, uncompressed size, crc, len(compr.)
+_U64 = struct.Struct('<Q')
+
+
+def _scan_payloads(reader: Reader, wanted: Mapping[str, str],
+                   conns: Sequence[Connection]) -> dict[str, _Payloads] | None:
+    """CDR payloads of the ``wanted`` topics (topic -> type), in log-time order."""
+    storages = getattr(getattr(reader, 'storage', None), 'storages', None) or []
+    paths = [Path(str(getattr(s, 'path', ''))) for s in storages]
+    if len(paths) != 1 or paths[0].suffix != '.mcap' or not paths[0].is_file():
+        return None
+    data = paths[0].read_bytes()
+    if data[:8] != _MAGIC:
+        return None
+    buf = np.frombuffer(data, dtype=np.uint8)
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, int]] = {}
+    index: dict[int, list[tuple[np.ndarray, int, int]]] = {}   # channel -> (entries, chunk)
+    chunk: tuple[int, int] | None = None              # records region of the last chunk
+    pos, size = 8, len(data)
+    try:
+        while True:
+            if pos + 9 > size:
+                return None
+            op, length = _RECORD.unpack_from(data, pos)
+            body, nxt = pos + 9, pos + 9 + length
+            if nxt > size:
+                return None
+            if op == 0x06:                            # chunk
+                *_, clen = _CHUNK_HEAD.unpack_from(data, body)
+                if clen:
+                    return None                       # compressed: leave it to rosbags
+                (rlen,) = _U64.unpack_from(data, body + 32)
+                chunk = (body + 40, body + 40 + rlen)
+                if chunk[1] > nxt:
+                    return None
+            elif op == 0x07:                          # message index of the last chunk
+                cid, nbytes = struct.unpack_from('<HI', data, body)
+                if chunk is None or nbytes % 16 or body + 6 + nbytes > nxt:
+                    return None
+                entries = np.frombuffer(data, dtype='<u8', count=nbytes // 8,
+                                        offset=body + 6).reshape(-1, 2)
+                index.setdefault(cid, []).append((entries, *chunk))
+            elif op == 0x03:                          # schema
+                sid, nlen = struct.unpack_from('<HI', data, body)
+                schemas[sid] = data[body + 6:body + 6 + nlen].decode()
+            elif op == 0x04:                          # channel
+                cid, sid, tlen = struct.unpack_from('<HHI', data, body)
+                channels[cid] = (data[body + 8:body + 8 + tlen].decode(), sid)
+            elif op == 0x05:
+                return None                           # messages outside chunks
+            elif op == 0x02:                          # footer
+                break
+            pos = nxt
+    except (struct.error, UnicodeDecodeError, ValueError):
+        return None
+    out: dict[str, _Payloads] = {}
+    for name, msgtype in wanted.items():
+        ids = [cid for cid, (t, sid) in channels.items()
+               if t == name and schemas.get(sid) == msgtype]
+        times, offsets, ends, owners = [], [], [], []
+        for cid in ids:
+            for entries, rstart, rend in index.get(cid, ()):
+                times.append(entries[:, 0].astype(np.int64))
+                offsets.append(entries[:, 1].astype(np.int64) + rstart)
+                ends.append(np.full(len(entries), rend, dtype=np.int64))
+                owners.append(np.full(len(entries), cid, dtype=np.int64))
+        expected = sum(c.msgcount for c in conns if c.topic == name)
+        if not times:
+            if expected:
+                return None
+            out[name] = _Payloads(buf, np.zeros(0, np.int64), np.zeros(0, np.int64))
+            continue
+        t, at = np.concatenate(times), np.concatenate(offsets)
+        rend, owner = np.concatenate(ends), np.concatenate(owners)
+        if t.size != expected or np.any(at + 31 > rend):
+            return None                               # the index disagrees: let rosbags decide
+        length = _gather(buf, at + 1, '<u8').astype(np.int64)
+        if (np.any(buf[at] != 0x05) or np.any(_gather(buf, at + 9, '<u2') != owner)
+                or np.any(length < 22) or np.any(at + 9 + length > rend)
+                or np.any(_gather(buf, at + 15, '<u8').astype(np.int64) != t)):
+            return None
+        order = np.lexsort((at, t))                   # log time, then file order
+        out[name] = _Payloads(buf, (at + 31)[order], (length - 22)[order])
+    return out
+
+
 def _plan(path: Path, bag_topics: Mapping[str, set[str]],
-          topics: Mapping[str, Mapping[str, str]] | None) -> dict[str, dict[str, str]]:
+          topics: Mapping[str, Mapping[str, str]] | None,
+          roles: Collection[str]) -> dict[str, dict[str, str]]:
     """Vessel -> role -> topic to read, checked against the bag's topics and types."""
     plan: dict[str, dict[str, str]] = {}
     if topics is None:
         for name in sorted(bag_topics):
             if m := _TOPIC_RE.fullmatch(name):
-                plan.setdefault(m.group(1), {})[m.group(2)] = name
+                entry = plan.setdefault(m.group(1), {})
+                if m.group(2) in roles:
+                    entry[m.group(2)] = name
     else:
-        for vessel, roles in topics.items():
+        for vessel, mapping in topics.items():
             entry = plan.setdefault(vessel, {})
-            for role, name in roles.items():
+            for role, name in mapping.items():
                 if name not in bag_topics:
                     raise BagError(f'{path}: topic {name} (role {role} of vessel {vessel}) '
                                    'is not in the bag')
-                entry[role] = name
+                if role in roles:
+                    entry[role] = name
             if _NAME_RE.fullmatch(vessel):
-                for role in ROLES:
-                    if role not in entry and f'/{vessel}/{role}' in bag_topics:
+                for role in roles:
+                    if role not in entry and role not in mapping \
+                            and f'/{vessel}/{role}' in bag_topics:
                         entry[role] = f'/{vessel}/{role}'
     if not plan:
         raise BagError(f'{path}: no vessel topics in the bag (expected /<vessel>/'
@@ -660,62 +931,59 @@ def _check_increasing(path: Path, name: str, stamps: np.ndarray) -> None:
                        f'message {k} ({int(stamps[k - 1])} -> {int(stamps[k])} ns)')
 
 
-def _read(reader: Reader, path: Path,
-          topics: Mapping[str, Mapping[str, str]] | None) -> RunBag:
+def _read(reader: Reader, path: Path, topics: Mapping[str, Mapping[str, str]] | None,
+          roles: Collection[str]) -> RunBag:
     bag_topics: dict[str, set[str]] = {}
     for conn in reader.connections:
         bag_topics.setdefault(conn.topic, set()).add(conn.msgtype)
-    plan = _plan(path, bag_topics, topics)
+    plan = _plan(path, bag_topics, topics, roles)
     wanted = {name: ROLE_TYPES[role] for entry in plan.values() for role, name in entry.items()}
     if SCENARIO_TOPIC in bag_topics:
         if bag_topics[SCENARIO_TOPIC] != {STRING}:
             raise BagError(f'{path}: topic {SCENARIO_TOPIC} has type '
                            f'{", ".join(sorted(bag_topics[SCENARIO_TOPIC]))}, expected {STRING}')
         wanted[SCENARIO_TOPIC] = STRING
-    extract = {ODOMETRY: _odom_row, WRENCH_STAMPED: _wrench_row, STRING: _string_row}
-    rows: dict[str, list[Any]] = {name: [] for name in wanted}
-    sinks: dict[int, tuple[Callable[[Any], None], Callable[[Any], Any], str]] = {}
-    conns: list[Connection] = []
-    for conn in reader.connections:
-        if conn.topic in wanted:
-            conns.append(conn)
-            sinks[conn.id] = (rows[conn.topic].append, extract[conn.msgtype], conn.msgtype)
-    deserialize = _typestore().deserialize_cdr
-    for conn, _, raw in reader.messages(connections=conns):
-        append, row, msgtype = sinks[conn.id]
-        append(row(deserialize(raw, msgtype)))
+    conns = [conn for conn in reader.connections if conn.topic in wanted]
+    payloads = _scan_payloads(reader, wanted, conns)
+    if payloads is None:
+        found: dict[str, list[bytes]] = {name: [] for name in wanted}
+        for conn, _, raw in reader.messages(connections=conns):
+            found[conn.topic].append(raw)
+        payloads = {name: _Payloads.of(items) for name, items in found.items()}
 
-    arrays: dict[str, np.ndarray] = {}
-    for name, found in rows.items():
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name, msgtype in wanted.items():
         if name == SCENARIO_TOPIC:
             continue
-        width = 11 if wanted[name] == ODOMETRY else 5
-        arr = np.array(found, dtype=np.float64).reshape(-1, width)
-        _check_increasing(path, name, _stamps_of(arr))
-        arrays[name] = arr
+        try:
+            stamps, values = _decode(payloads[name], msgtype)
+        except (SerdeError, struct.error, ValueError, IndexError, UnicodeDecodeError) as err:
+            raise BagError(f'{path}: topic {name}: cannot decode {msgtype} messages: '
+                           f'{type(err).__name__}: {err}') from err
+        _check_increasing(path, name, stamps)
+        series[name] = (stamps, values)
     tracks: dict[str, VesselTrack] = {}
     for vessel, entry in plan.items():
-        odom = arrays[entry['odom']]
-        if odom.shape[0] == 0:
+        stamps, odom = series[entry['odom']]
+        if stamps.size == 0:
             raise BagError(f'{path}: vessel {vessel} has no odometry messages on '
                            f'{entry["odom"]}')
-        stamps = _stamps_of(odom)
-        psi = _yaw(odom[:, 4], odom[:, 5], odom[:, 6], odom[:, 7])
+        psi = _yaw(odom[:, 2], odom[:, 3], odom[:, 4], odom[:, 5])
         track = VesselTrack(stamp_ns=stamps,
-                            eta=np.column_stack((odom[:, 2], odom[:, 3], psi)),
-                            nu=np.ascontiguousarray(odom[:, 8:11]))
+                            eta=np.column_stack((odom[:, 0], odom[:, 1], psi)),
+                            nu=np.ascontiguousarray(odom[:, 6:9]))
         for role, attr in WRENCH_FIELDS.items():
             if role not in entry:
                 continue
-            arr = arrays[entry[role]]
-            setattr(track, attr, np.ascontiguousarray(arr[:, 2:5]))
-            role_stamps = _stamps_of(arr)
+            role_stamps, values = series[entry[role]]
+            setattr(track, attr, values)
             if not np.array_equal(role_stamps, stamps):
                 track.role_stamps[role] = role_stamps
         tracks[vessel] = track
-    scenario = rows.get(SCENARIO_TOPIC)
-    if scenario:
-        scenario_yaml: str | None = scenario[0]
+    scenario = payloads.get(SCENARIO_TOPIC)
+    if scenario is not None and len(scenario):
+        first_message = next(scenario.items())
+        scenario_yaml: str | None = _typestore().deserialize_cdr(first_message, STRING).data
     else:
         custom = getattr(getattr(reader.storage, 'metadata', None), 'custom', None) or {}
         scenario_yaml = custom.get(SCENARIO_KEY)
@@ -737,17 +1005,30 @@ def _check_topics_arg(topics: Mapping[str, Mapping[str, str]] | None) -> None:
                                   value=name)
 
 
+def _repair_hint(path: Path) -> str:
+    return (f'if its writer was killed, restore it with: ros2 run vessel_formation bag_repair '
+            f'{path}')
+
+
 def read_run_bag(path: str | os.PathLike[str], *,
-                 topics: Mapping[str, Mapping[str, str]] | None = None) -> RunBag:
+                 topics: Mapping[str, Mapping[str, str]] | None = None,
+                 roles: Collection[str] | None = None) -> RunBag:
     """Read a run bag into per-vessel arrays (see the module docstring for the layout).
 
     Vessels are found from topics ``/<vessel>/<role>``. ``topics`` overrides the topic of
     any role per vessel for foreign bags, e.g. ``{'boat': {'odom': '/boat/odometry/filtered',
     'control_wrench': '/boat/cmd_wrench'}}``; only the vessels it names are then read, and
-    roles it leaves out default to ``/<vessel>/<role>`` when present. The bag is opened
+    roles it leaves out default to ``/<vessel>/<role>`` when present. ``roles`` limits what
+    is read (odometry always is), e.g. ``('odom', 'control_wrench')``. The bag is opened
     read-only. Raises :class:`BagError` naming the path or topic.
     """
     _check_topics_arg(topics)
+    if roles is None:
+        wanted_roles: tuple[str, ...] = ROLES
+    else:
+        for role in roles:
+            _check_role(role, 'roles')
+        wanted_roles = tuple(r for r in ROLES if r in roles or r == 'odom')
     path = Path(path)
     if not path.exists():
         raise BagError(f'{path}: no such bag directory')
@@ -755,12 +1036,14 @@ def read_run_bag(path: str | os.PathLike[str], *,
         raise BagError(f'{path}: not a bag directory (a rosbag2 bag is a directory holding '
                        'metadata.yaml and the .mcap file)')
     if not (path / 'metadata.yaml').is_file():
-        raise BagError(f'{path}: not a bag directory (no metadata.yaml)')
+        hint = f'; {_repair_hint(path)}' if any(path.rglob('*.mcap')) else ''
+        raise BagError(f'{path}: not a bag directory (no metadata.yaml){hint}')
     try:
         with Reader(path) as reader:
-            return _read(reader, path, topics)
+            return _read(reader, path, topics, wanted_roles)
     except VesselFormationError:
         raise
     except (ReaderError, SerdeError, OSError, struct.error, EOFError, ValueError, KeyError,
             IndexError, TypeError, AssertionError) as err:
-        raise BagError(f'{path}: cannot read bag: {type(err).__name__}: {err}') from err
+        raise BagError(f'{path}: cannot read bag: {type(err).__name__}: {err} '
+                       f'(truncated or corrupt? {_repair_hint(path)})') from err

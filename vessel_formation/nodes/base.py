@@ -19,11 +19,14 @@ Pacing and waiting use a steady wall clock, never ROS time.
 """
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
@@ -37,8 +40,9 @@ from vessel_formation.errors import ConfigError
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import Emission, Engine, Key, expected_subscribers
 from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
-from vessel_formation.nodes.messages import (OdometryEncoder, WrenchEncoder, decode_odometry,
-                                             decode_wrench, stamp_of)
+from vessel_formation.dynamics import quaternion_to_yaw, yaw_to_quaternion
+from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, first_non_finite
+from vessel_formation.nodes.messages import WORLD_FRAME, base_frame
 from vessel_formation.scenario import Scenario, load_scenario
 
 #: Lossless lock-step QoS: reliable, keep-all (the writer waits rather than drop samples).
@@ -104,14 +108,27 @@ class EngineNode(Node):
         self._expected = expected_subscribers(self.scenario, out, recording=self.recording)
         self.inputs = []
         for key in self.engine.inboxes:
-            msg_cls = Odometry if key.role == ODOM else WrenchStamped
-            decode = decode_odometry if key.role == ODOM else decode_wrench
+            msg_cls, decode = ((Odometry, decode_odometry) if key.role == ODOM
+                               else (WrenchStamped, decode_wrench))
             self.inputs.append(self.create_subscription(
-                msg_cls, key.topic, self._callback(key, decode), DATA_QOS))
+                msg_cls, key.topic, self._callback(key, decode), DATA_QOS, raw=True))
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(0.01, self._startup_check, clock=self.wall)
+        # periodic checks: rclpy timers under an executor, poll() under the lean loop
+        self._periodic = [[0.01, 0.0, self._startup_check], [0.25, 0.0, self._watchdog],
+                          [1.0, 0.0, self._publish_diagnostics]]
+        self._startup_timer = self.create_timer(0.01, self._startup_check, clock=self.wall)
         self.create_timer(0.25, self._watchdog, clock=self.wall)
         self.create_timer(1.0, self._publish_diagnostics, clock=self.wall)
+
+    def poll(self) -> float:
+        """Run the periodic checks that are due; returns the seconds until the next one."""
+        now = self._now()
+        for entry in self._periodic:
+            period, due, check = entry
+            if now >= due:
+                check()
+                entry[1] = now + period
+        return max(0.0, min(e[1] for e in self._periodic) - self._now())
 
     # ------------------------------------------------------------------ parameters
     def _param(self, name: str, default: Any, text: str, **kwargs: Any) -> Any:
@@ -154,24 +171,41 @@ class EngineNode(Node):
         return scenario
 
     # ------------------------------------------------------------------ plumbing
-    def _now(self) -> float:
-        return self.wall.now().nanoseconds * 1e-9
+    @staticmethod
+    def _now() -> float:
+        """Steady wall time [s] (never ROS time: waiting on sim time would deadlock)."""
+        return time.monotonic()
 
-    def _encoder(self, key: Key) -> tuple[Callable[[Emission], Any], type]:
+    def _encoder(self, key: Key) -> tuple[Callable[[Emission], bytes], type]:
+        """Serialize an emission straight to CDR bytes (see :mod:`nodes.cdr`)."""
         if key.role == ODOM:
-            enc = OdometryEncoder(key.vessel)
-            return (lambda em: enc(em.stamp_ns, *em.value)), Odometry
-        wenc = WrenchEncoder(key.vessel)
-        return (lambda em: wenc(em.stamp_ns, em.value)), WrenchStamped
+            odom = OdometryCodec(WORLD_FRAME, base_frame(key.vessel))
 
-    def _callback(self, key: Key, decode: Callable[[Any], tuple[Any, str | None]]
-                  ) -> Callable[[Any], None]:
-        def on_message(msg: Any) -> None:
-            value, bad_field = decode(msg)
+            def encode_odom(em: Emission) -> bytes:
+                eta, nu = em.value
+                qz, qw = yaw_to_quaternion(float(eta[2]))
+                return odom.encode(em.stamp_ns, float(eta[0]), float(eta[1]), qz, qw,
+                                   float(nu[0]), float(nu[1]), float(nu[2]))
+            return encode_odom, Odometry
+        wrench = WrenchCodec(base_frame(key.vessel))
+
+        def encode_wrench(em: Emission) -> bytes:
+            tau = em.value
+            return wrench.encode(em.stamp_ns, float(tau[0]), float(tau[1]), float(tau[2]))
+        return encode_wrench, WrenchStamped
+
+    def _callback(self, key: Key, decode: Callable[[bytes], tuple[int, Any, str | None]]
+                  ) -> Callable[[bytes], None]:
+        def on_message(data: bytes) -> None:
+            try:
+                stamp, value, bad_field = decode(data)
+            except ValueError as err:
+                self._reject(key, f'malformed message ({err})')
+                return
             if bad_field is not None:
                 self._reject(key, f'non-finite {bad_field}')
                 return
-            out, reason = self.engine.on_input(key, stamp_of(msg), value)
+            out, reason = self.engine.on_input(key, stamp, value)
             if reason is not None:
                 self._reject(key, reason)
             self._emit(out)
@@ -201,7 +235,10 @@ class EngineNode(Node):
     def _finish(self, code: int, why: str) -> None:
         if code == EXIT_OK:
             self.publisher.wait_for_all_acked(Duration(seconds=5.0))
-            self.get_logger().info(f'{why} ({self.engine.k} steps)')
+            cpu = time.process_time() - self._cpu_ready
+            per_step = 1e6 * cpu / max(1, self.engine.k)
+            self.get_logger().info(f"{why} ({self.engine.k} steps, {per_step:.0f} "
+                                   'us CPU per step)')
         else:
             self.get_logger().error(why)
         self.exit_code = code
@@ -228,6 +265,8 @@ class EngineNode(Node):
                              f'{self.startup_timeout_s:g} s: ' + '; '.join(gaps))
             return
         self._ready = True
+        self._cpu_ready = time.process_time()
+        self._startup_timer.cancel()          # no more wake-ups at 100 Hz once running
         self._t_progress = self._now()
         pending, self._pending = self._pending, []
         self._emit(self.engine.start() + pending)
@@ -252,6 +291,36 @@ class EngineNode(Node):
     @property
     def finished(self) -> bool:
         return self.exit_code is not None
+
+
+_ODOM_FIELDS = ('pose.pose.position.x', 'pose.pose.position.y', 'pose.pose.orientation.x',
+                'pose.pose.orientation.y', 'pose.pose.orientation.z', 'pose.pose.orientation.w',
+                'twist.twist.linear.x', 'twist.twist.linear.y', 'twist.twist.angular.z')
+_WRENCH_FIELDS = ('wrench.force.x', 'wrench.force.y', 'wrench.torque.z')
+
+
+def decode_odometry(data: bytes) -> tuple[int, Any, str | None]:
+    """(stamp, (eta, nu), first non-finite field) of serialized odometry; eta as consumers see
+    it (psi through the quaternion; the general yaw formula for non-planar orientations)."""
+    stamp, p, t = OdometryCodec.decode(data)
+    x, y, _, qx, qy, qz, qw = p
+    u, v, r = t[0], t[1], t[5]
+    bad = first_non_finite(_ODOM_FIELDS, (x, y, qx, qy, qz, qw, u, v, r))
+    if bad is not None:
+        return stamp, None, bad
+    if qx == 0.0 and qy == 0.0:
+        psi = quaternion_to_yaw(qz, qw)
+    else:
+        psi = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return stamp, (np.array([x, y, psi]), np.array([u, v, r])), None
+
+
+def decode_wrench(data: bytes) -> tuple[int, Any, str | None]:
+    """(stamp, [fx, fy, tz], first non-finite field) of a serialized WrenchStamped."""
+    stamp, force, torque = WrenchCodec.decode(data)
+    values = (force[0], force[1], torque[2])
+    bad = first_non_finite(_WRENCH_FIELDS, values)
+    return stamp, (None if bad else np.array(values)), bad
 
 
 def override_gains(scenario: Scenario, vessel: str, method: str | None,

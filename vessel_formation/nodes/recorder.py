@@ -11,15 +11,14 @@ the bag with everything received so far (exit 130 or 3), so the bag is always co
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosbags.typesys import Stores, get_typestore
 
@@ -28,10 +27,9 @@ from vessel_formation.bag import (ODOMETRY, SCENARIO_KEY, SCENARIO_TOPIC, STRING
 from vessel_formation.errors import ConfigError, VesselFormationError
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import Key, scenario_engines
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_BAD_PARAMETER, EXIT_OK, EXIT_TIMEOUT,
-                                         StartupError, describe)
-from vessel_formation.nodes.messages import stamp_of_cdr
-from vessel_formation.nodes.runner import EXIT_INTERRUPTED, spin_until_finished
+from vessel_formation.nodes.base import DATA_QOS, EXIT_OK, EXIT_TIMEOUT, StartupError, describe
+from vessel_formation.nodes.cdr import stamp_ns
+from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
 
 
@@ -90,7 +88,18 @@ class RecorderNode(Node):
         self.exit_code: int | None = None
         self._t_start = self._now()
         self._t_last: float | None = None
+        self._wall_first_ns: int | None = None      # wall time of the first/last message,
+        self._wall_last_ns: int | None = None       # kept in the bag for benchmarks
         self.create_timer(0.25, self._watchdog, clock=self.wall)
+        self._next_check = 0.0
+
+    def poll(self) -> float:
+        """Lean-loop hook: run the watchdog when due; seconds until the next check."""
+        now = self._now()
+        if now >= self._next_check:
+            self._watchdog()
+            self._next_check = now + 0.25
+        return max(0.0, self._next_check - now)
 
     def _now(self) -> float:
         return self.wall.now().nanoseconds * 1e-9
@@ -99,9 +108,12 @@ class RecorderNode(Node):
         def on_message(data: bytes) -> None:
             if self.writer is None:
                 return
-            self.writer.write(topic, stamp_of_cdr(data), data)
+            self.writer.write(topic, stamp_ns(data), data)
             self.counts[topic] += 1
             self._t_last = self._now()
+            self._wall_last_ns = time.time_ns()
+            if self._wall_first_ns is None:
+                self._wall_first_ns = self._wall_last_ns
             if self.counts[topic] == self.expected and all(
                     c >= self.expected for c in self.counts.values()):
                 self.close(EXIT_OK, 'every topic complete')
@@ -123,6 +135,11 @@ class RecorderNode(Node):
     def close(self, code: int, why: str) -> None:
         """Close the bag (it is complete and valid from here on) and set the exit status."""
         if self.writer is not None:
+            if self._wall_first_ns is not None:
+                self.writer.set_custom_data('vessel_formation.wall_first_ns',
+                                            str(self._wall_first_ns))
+                self.writer.set_custom_data('vessel_formation.wall_last_ns',
+                                            str(self._wall_last_ns))
             self.writer.close()
             self.writer = None
             total = sum(self.counts.values())
@@ -137,22 +154,8 @@ class RecorderNode(Node):
 
 
 def main(args: Any = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = RecorderNode()
-        spin_until_finished(node)
-        return EXIT_INTERRUPTED if node.exit_code is None else int(node.exit_code)
-    except StartupError as err:
-        print(f'error: {err}', file=sys.stderr)
-        return EXIT_BAD_PARAMETER
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return EXIT_INTERRUPTED
-    finally:
-        if node is not None:
-            node.close(EXIT_INTERRUPTED, 'stopped')
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(lambda: RecorderNode(), args,
+                    on_exit=lambda node: node.close(EXIT_INTERRUPTED, 'stopped'))
 
 
 if __name__ == '__main__':

@@ -1,4 +1,12 @@
-"""``main()`` of every node: init, spin until the node finishes, clean Jazzy shutdown."""
+"""``main()`` of every node: init, drive the node until it finishes, clean Jazzy shutdown.
+
+A node process is driven by :class:`LeanLoop`: one rcl wait set over the node's
+subscriptions and services plus the SIGINT/SIGTERM guard condition, messages taken and handed
+to the subscription callbacks directly, and the node's periodic checks run from
+:meth:`poll`. That skips the executor machinery, which costs more CPU per message than DDS
+itself (measured in ``bench``). The same node classes run under any rclpy executor too (the
+pytest integration tests do that), where rclpy timers call the same periodic checks.
+"""
 from __future__ import annotations
 
 import sys
@@ -7,17 +15,72 @@ from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.signals import SignalHandlerGuardCondition
 
 from vessel_formation.nodes.base import EXIT_BAD_PARAMETER, StartupError
 
 EXIT_INTERRUPTED = 130
 
 
-def spin_until_finished(node: Any, executor: Any | None = None,
-                        deadline_s: float | None = None) -> None:
-    """Spin ``node`` until its ``finished`` flag is set (or the context shuts down)."""
+class LeanLoop:
+    """Drive one node without an executor (single thread; never also add it to an executor)."""
+
+    def __init__(self, node: Any) -> None:
+        self.node = node
+        self.context = node.context
+        self._subs = list(node.subscriptions)
+        self._srvs = list(node.services)
+        self._signal = SignalHandlerGuardCondition(self.context)
+        self._ws = _rclpy.WaitSet(len(self._subs), 1, 0, 0, len(self._srvs), 0,
+                                  self.context.handle)
+
+    def spin_once(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for messages or requests, then handle all that are ready."""
+        ws = self._ws
+        ws.clear_entities()                # rcl_wait clears non-ready slots: add every time
+        for sub in self._subs:
+            ws.add_subscription(sub.handle)
+        for srv in self._srvs:
+            ws.add_service(srv.handle)
+        ws.add_guard_condition(self._signal.handle)
+        ws.wait(max(0, int(timeout_s * 1e9)))
+        if not self.context.ok():
+            raise ExternalShutdownException()
+        for i, sub in enumerate(self._subs):
+            if ws.is_ready('subscription', i):
+                take = sub.handle.take_message
+                while True:                # drain: several samples may be queued
+                    taken = take(sub.msg_type, sub.raw)
+                    if taken is None:
+                        break
+                    sub.callback(taken[0])
+        for i, srv in enumerate(self._srvs):
+            if ws.is_ready('service', i):
+                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+                if header is not None:
+                    srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+
+    def run(self) -> None:
+        """Spin until the node reports ``finished`` or the context shuts down."""
+        node = self.node
+        while not node.finished:
+            self.spin_once(node.poll())
+
+    def destroy(self) -> None:
+        self._signal.destroy()
+        self._ws.destroy_when_not_in_use()
+
+
+def make_executor(context: Any) -> Any:
+    """An executor for nodes spun together in one process (tests, tools)."""
+    return SingleThreadedExecutor(context=context)
+
+
+def spin_until_finished(node: Any, executor: Any | None = None) -> None:
+    """Spin ``node`` in an executor until its ``finished`` flag is set."""
     own = executor is None
-    executor = executor or SingleThreadedExecutor(context=node.context)
+    executor = executor or make_executor(node.context)
     executor.add_node(node)
     try:
         while not node.finished and node.context.ok():
@@ -28,15 +91,16 @@ def spin_until_finished(node: Any, executor: Any | None = None,
             executor.shutdown()
 
 
-def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None) -> int:
-    """Create the node, spin it to completion, return its exit status."""
+def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None, *,
+             on_exit: Callable[[Any], None] | None = None) -> int:
+    """Create the node, drive it to completion with a :class:`LeanLoop`, return its status."""
     rclpy.init(args=args)
     node = None
+    loop = None
     try:
         node = factory()
-        spin_until_finished(node)
-        if node.exit_code is None:        # stopped from outside (SIGINT/SIGTERM)
-            return EXIT_INTERRUPTED
+        loop = LeanLoop(node)
+        loop.run()
         return int(node.exit_code)
     except StartupError as err:
         print(f'error: {err}', file=sys.stderr)
@@ -44,6 +108,10 @@ def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None) -> i
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_INTERRUPTED
     finally:
+        if node is not None and on_exit is not None:
+            on_exit(node)
+        if loop is not None:
+            loop.destroy()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -1,0 +1,84 @@
+"""The hot-path CDR codecs agree with rclpy's own serialization, both ways."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+
+from vessel_formation.nodes.base import decode_odometry, decode_wrench  # noqa: E402
+from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, stamp_ns  # noqa: E402
+
+FRAMES = ['v', 'ab', 'abc', 'vessel_1', 'a_much_longer_vessel_name_42']
+
+
+@pytest.mark.parametrize('vessel', FRAMES)
+def test_odometry_encoding_is_what_rclpy_reads(vessel: str) -> None:
+    rng = np.random.default_rng(len(vessel))
+    for _ in range(20):
+        x, y, psi, u, v, r = rng.normal(size=6) * [100, 100, 3, 2, 1, 1]
+        stamp = int(rng.integers(0, 2**40))
+        qz, qw = math.sin(psi / 2), math.cos(psi / 2)
+        data = OdometryCodec('map', f'{vessel}/base_link').encode(stamp, x, y, qz, qw, u, v, r)
+        m = deserialize_message(data, Odometry)
+        assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == stamp == stamp_ns(data)
+        assert (m.header.frame_id, m.child_frame_id) == ('map', f'{vessel}/base_link')
+        p, q = m.pose.pose.position, m.pose.pose.orientation
+        assert (p.x, p.y, p.z, q.x, q.y, q.z, q.w) == (x, y, 0.0, 0.0, 0.0, qz, qw)
+        t = m.twist.twist
+        assert (t.linear.x, t.linear.y, t.angular.z) == (u, v, r)
+        assert not any(m.pose.covariance) and not any(m.twist.covariance)
+
+
+@pytest.mark.parametrize('vessel', FRAMES)
+def test_odometry_decoding_reads_what_rclpy_writes(vessel: str) -> None:
+    m = Odometry()
+    m.header.frame_id, m.child_frame_id = 'world_frame', f'{vessel}/imu'
+    m.header.stamp.sec, m.header.stamp.nanosec = 12, 345
+    m.pose.pose.position.x, m.pose.pose.position.y = 1.25, -7.5
+    m.pose.pose.orientation.z, m.pose.pose.orientation.w = math.sin(0.3), math.cos(0.3)
+    m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.angular.z = 0.5, -0.25, 0.125
+    m.pose.covariance[0] = 9.0                       # fields we do not read are skipped
+    stamp, (eta, nu), bad = decode_odometry(serialize_message(m))
+    assert bad is None and stamp == 12 * 10**9 + 345
+    assert eta.tolist() == [1.25, -7.5, 2 * math.atan2(math.sin(0.3), math.cos(0.3))]
+    assert nu.tolist() == [0.5, -0.25, 0.125]
+    m.twist.twist.linear.y = float('nan')
+    assert decode_odometry(serialize_message(m))[2] == 'twist.twist.linear.y'
+
+
+@pytest.mark.parametrize('vessel', FRAMES)
+def test_wrench_round_trip(vessel: str) -> None:
+    data = WrenchCodec(f'{vessel}/base_link').encode(5 * 10**9 + 7, 1.5, -2.5, 0.75)
+    m = deserialize_message(data, WrenchStamped)
+    assert (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z) == (1.5, -2.5, 0.0)
+    assert (m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z) == (0.0, 0.0, 0.75)
+    assert m.header.frame_id == f'{vessel}/base_link'
+    m.header.frame_id = 'other'
+    stamp, tau, bad = decode_wrench(serialize_message(m))
+    assert stamp == 5 * 10**9 + 7 and bad is None and tau.tolist() == [1.5, -2.5, 0.75]
+    m.wrench.torque.z = float('inf')
+    assert decode_wrench(serialize_message(m))[2] == 'wrench.torque.z'
+
+
+def test_truncated_messages_are_rejected() -> None:
+    data = OdometryCodec('map', 'v/base_link').encode(1, 0, 0, 0, 1, 0, 0, 0)
+    for cut in (3, 10, 40, len(data) - 8):
+        with pytest.raises(ValueError):
+            OdometryCodec.decode(data[:cut])
+    w = WrenchCodec('v/base_link').encode(1, 0, 0, 0)
+    with pytest.raises(ValueError):
+        WrenchCodec.decode(w[:-8])
+
+
+def test_encoding_is_deterministic() -> None:
+    """Padding bytes are zero (rclpy's serializer leaves them uninitialised)."""
+    a = OdometryCodec('map', 'ab/base_link').encode(1, 2.0, 3.0, 0.0, 1.0, 0.1, 0.2, 0.3)
+    b = OdometryCodec('map', 'ab/base_link').encode(1, 2.0, 3.0, 0.0, 1.0, 0.1, 0.2, 0.3)
+    assert a == b
