@@ -18,7 +18,8 @@ from rclpy.parameter import Parameter  # noqa: E402
 
 from vessel_formation.graph import ODOM  # noqa: E402
 from vessel_formation.lockstep import ENGINES  # noqa: E402
-from vessel_formation.nodes.base import DATA_QOS, EXIT_TIMEOUT, StartupError  # noqa: E402
+from vessel_formation.nodes.base import (DATA_QOS, EXIT_TIMEOUT, StartBarrier,  # noqa: E402
+                                         StartupError, endpoint_gaps)
 from vessel_formation.nodes.disturbance_injector import DisturbanceInjectorNode  # noqa: E402
 from vessel_formation.nodes.formation_controller import FormationControllerNode  # noqa: E402
 from vessel_formation.nodes.messages import (OdometryEncoder, decode_odometry,  # noqa: E402
@@ -41,17 +42,22 @@ class Collector:
     def __init__(self, ctx: Any, vessels: list[str]) -> None:
         self.node = rclpy.create_node('collector', context=ctx)
         self.got: dict[tuple[str, str], dict[int, Any]] = {}
+        self.subs = []
         for v in vessels:
             self._sub(v, ODOM, Odometry, decode_odometry)
             for role in ('control_wrench', 'disturbance_true', 'disturbance_estimate'):
                 self._sub(v, role, WrenchStamped, decode_wrench)
+        # like the recorder: join the run's start barrier once every topic is matched
+        self.barrier = StartBarrier(self.node, 0)
+        self.node.create_timer(0.01, lambda: self.barrier.update(
+            not endpoint_gaps([], self.subs)))
 
     def _sub(self, v: str, role: str, cls: type, decode: Any) -> None:
         store = self.got.setdefault((v, role), {})
 
         def cb(msg: Any) -> None:
             store[stamp_of(msg)] = decode(msg)[0]
-        self.node.create_subscription(cls, f'/{v}/{role}', cb, DATA_QOS)
+        self.subs.append(self.node.create_subscription(cls, f'/{v}/{role}', cb, DATA_QOS))
 
     def series(self, v: str, role: str) -> list[Any]:
         store = self.got[(v, role)]
@@ -149,9 +155,11 @@ def test_dead_node_is_reported_and_its_dependants_exit_within_timeout(graph) -> 
     nodes.remove(victim)
     assert spin_until(ex, lambda: all(n.finished for n in nodes), 30.0)
     codes = {(n.get_namespace(), n.get_name()): n.exit_code for n in nodes}
-    # the leader hears nobody: it completes; everything downstream of vessel_2 stalls
-    assert all(c == 0 for (ns, _), c in codes.items() if ns == '/vessel_1')
-    assert all(c == EXIT_TIMEOUT for (ns, _), c in codes.items() if ns != '/vessel_1')
+    # the leader hears nobody and the injectors need no input: they complete; everything
+    # downstream of vessel_2's missing commands stalls and says so
+    done = {k for k in codes if k[0] == '/vessel_1' or k[1] == 'disturbance_injector'}
+    assert all(codes[k] == 0 for k in done)
+    assert all(c == EXIT_TIMEOUT for k, c in codes.items() if k not in done)
     sim2 = _node(nodes, 'vessel_2', 'vessel_sim')
     assert [k.topic for k, _ in sim2.engine.missing()] == ['/vessel_2/control_wrench']
     ctrl3 = _node(nodes, 'vessel_3', 'formation_controller')

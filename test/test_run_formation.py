@@ -86,7 +86,7 @@ def test_sigint_stops_every_node_and_leaves_a_valid_bag(tmp_path: Path, ros_doma
                              str(out)], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
     try:
-        _wait_recording(tmp_path, 'cut', proc, 1_000_000)
+        _wait_progress(ros_domain, proc)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
@@ -96,19 +96,33 @@ def test_sigint_stops_every_node_and_leaves_a_valid_bag(tmp_path: Path, ros_doma
     assert _wait_gone(tag, 10.0) == [], 'no orphan processes'
     run = read_run_bag(out)                 # complete and valid after the interruption
     n = {v: t.stamp_ns.size for v, t in run.tracks.items()}
-    assert min(n.values()) > 10
+    assert min(n.values()) > 200          # it had got past t = 2 s on every vessel
 
 
-def _wait_recording(tmp_path: Path, name: str, proc: subprocess.Popen, size: int) -> None:
-    """Block until the recorder's partial bag has grown past ``size`` bytes (run under way)."""
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        partial = list(tmp_path.glob(f'{name}.partial-*/{name}/*.mcap'))
-        if partial and partial[0].stat().st_size > size:
-            return
-        time.sleep(0.2)
-    assert proc.poll() is None, proc.stderr.read()[-3000:]
-    raise AssertionError('the run did not get going within 120 s')
+def _wait_progress(domain: int, proc: subprocess.Popen, stamp_s: float = 2.0) -> None:
+    """Block until /vessel_2/odom (a follower: the whole loop runs) passes ``stamp_s``."""
+    import rclpy
+    from conftest import spin_until
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+
+    from vessel_formation.nodes.base import DATA_QOS
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('progress_probe', context=ctx)
+    newest = [0.0]
+    node.create_subscription(Odometry, '/vessel_2/odom', lambda m: newest.__setitem__(
+        0, m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec), DATA_QOS)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        ok = spin_until(ex, lambda: newest[0] >= stamp_s or proc.poll() is not None, 120.0)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        ctx.try_shutdown()
+    assert ok and proc.poll() is None, 'the run did not get going'
 
 
 def test_killed_node_fails_the_run_with_a_report(tmp_path: Path, ros_domain: int) -> None:
@@ -118,7 +132,7 @@ def test_killed_node_fails_the_run_with_a_report(tmp_path: Path, ros_domain: int
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             stdin=subprocess.DEVNULL)
     try:
-        _wait_recording(tmp_path, 'k', proc, 1_000_000)
+        _wait_progress(ros_domain, proc)
         victim = None
         for pid in _processes_with(tag):
             try:

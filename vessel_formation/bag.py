@@ -744,9 +744,19 @@ def _decode_slow(payloads: _Payloads, msgtype: str) -> tuple[np.ndarray, np.ndar
 
 
 def _gather(buf: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
-    """One little-endian value of ``dtype`` at each byte offset ``at``."""
+    """The little-endian value of ``dtype`` at each byte offset ``at`` of ``buf``.
+
+    Offsets are grouped by their remainder modulo the item size; each group is read from a
+    view of ``buf`` shifted by that remainder (one fancy index per group, no byte copies).
+    """
     width = np.dtype(dtype).itemsize
-    return buf[at[:, None] + np.arange(width)].view(dtype)[:, 0]
+    out = np.empty(at.size, dtype=dtype)
+    rem = at % width
+    for r in np.unique(rem).tolist():
+        view = buf[r:r + (buf.size - r) // width * width].view(dtype)
+        sel = rem == r
+        out[sel] = view[(at[sel] - r) // width]
+    return out
 
 
 def _aligned(body: np.ndarray, at: np.ndarray, size: int) -> np.ndarray:
@@ -1047,3 +1057,356 @@ def read_run_bag(path: str | os.PathLike[str], *,
             IndexError, TypeError, AssertionError) as err:
         raise BagError(f'{path}: cannot read bag: {type(err).__name__}: {err} '
                        f'(truncated or corrupt? {_repair_hint(path)})') from err
+
+
+# ---------------------------------------------------------------------------------------------
+# Recovery of unfinished bags
+#
+# A writer that is killed leaves ``<path>.partial-<pid>/<name>/<name>.mcap`` without
+# metadata.yaml, and the MCAP file without its summary and footer; its last record (usually a
+# chunk or a message index) may be cut short. rosbags writes chunks of about 1 MiB whole, so
+# the file holds every chunk completed before the kill. :func:`scan_mcap` reads such a file
+# record by record (the ``mcap`` library parses the records), keeps every complete message
+# (also those of a chunk cut short, when it is uncompressed) and stops at the first incomplete
+# record; :func:`repair_bag` writes them into a proper bag.
+
+_OPCODES = {0x01: 'header', 0x02: 'footer', 0x03: 'schema', 0x04: 'channel', 0x05: 'message',
+            0x06: 'chunk', 0x07: 'message index', 0x08: 'chunk index', 0x09: 'attachment',
+            0x0A: 'attachment index', 0x0B: 'statistics', 0x0C: 'metadata',
+            0x0D: 'metadata index', 0x0E: 'summary offset', 0x0F: 'data end'}
+_PARTIAL_RE = re.compile(r'(?P<name>.+)\.partial-\d+')
+
+
+@dataclass
+class McapScan:
+    """What :func:`scan_mcap` found in one MCAP file.
+
+    ``messages`` are ``(channel id, log time [ns], CDR bytes)`` in file order, every one of
+    them complete. ``schemas`` maps id -> (name, encoding, definition text); ``channels`` id
+    -> (topic, schema id, message encoding, metadata). ``rosbag2_metadata`` is the
+    metadata.yaml text rosbag2 writers store in the file when they close it (None if never
+    written). ``complete`` is True when the footer was reached; ``problems`` say where
+    reading stopped or what was skipped, with byte offsets.
+    """
+
+    path: Path
+    size: int
+    schemas: dict[int, tuple[str, str, str]] = field(default_factory=dict)
+    channels: dict[int, tuple[str, int, str, dict[str, str]]] = field(default_factory=dict)
+    messages: list[tuple[int, int, memoryview]] = field(default_factory=list)
+    rosbag2_metadata: str | None = None
+    complete: bool = False
+    problems: list[str] = field(default_factory=list)
+
+
+def _mcap_stream(body: memoryview) -> Any:
+    from mcap.data_stream import ReadDataStream
+
+    return ReadDataStream(BytesIO(body))
+
+
+def _scan_records(scan: McapScan, view: memoryview, pos: int, end: int, *, base: int,
+                  where: str) -> None:
+    """Records of ``view[pos:end]`` (a chunk's records, or the file's data section)."""
+    from mcap.records import Channel as McapChannel
+    from mcap.records import Schema as McapSchema
+
+    while pos < end:
+        if pos + 9 > end:
+            scan.problems.append(f'{where}: incomplete record header at byte {base + pos}')
+            return
+        op, length = _RECORD.unpack_from(view, pos)
+        body, nxt = pos + 9, pos + 9 + length
+        if nxt > end:
+            name = _OPCODES.get(op, f'opcode 0x{op:02x}')
+            scan.problems.append(f'{where}: incomplete {name} record at byte {base + pos} '
+                                 f'({end - body} of {length} bytes)')
+            return
+        if op == 0x05:
+            if length < 22:
+                scan.problems.append(f'{where}: malformed message record at byte '
+                                     f'{base + pos}; skipped')
+            else:
+                cid, _, log_time = struct.unpack_from('<HIQ', view, body)
+                scan.messages.append((cid, log_time, view[body + 22:nxt]))
+        elif op == 0x03:
+            s = McapSchema.read(_mcap_stream(view[body:nxt]))
+            scan.schemas[s.id] = (s.name, s.encoding, bytes(s.data).decode())
+        elif op == 0x04:
+            c = McapChannel.read(_mcap_stream(view[body:nxt]))
+            scan.channels[c.id] = (c.topic, c.schema_id, c.message_encoding, dict(c.metadata))
+        pos = nxt
+
+
+def _scan_chunk(scan: McapScan, view: memoryview, pos: int, end: int) -> None:
+    """One chunk record at ``pos`` (complete when ``end`` is its end, else cut short)."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import get_chunk_data_stream
+
+    body = pos + 9
+    (length,) = _U64.unpack_from(view, pos + 1)
+    where = f'chunk at byte {pos}'
+    if body + length <= end:                      # complete: the mcap library decodes it
+        try:
+            chunk = Chunk.read(_mcap_stream(view[body:body + length]))
+            stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+            if size != chunk.uncompressed_size:
+                raise ValueError(f'{size} bytes of records, the chunk says '
+                                 f'{chunk.uncompressed_size}')
+            records = memoryview(stream.read(size)) if size else memoryview(b'')
+        except Exception as err:  # noqa: BLE001 (any decoder failure: skip this chunk)
+            scan.problems.append(f'{where}: unreadable ({type(err).__name__}: {err}); '
+                                 'its messages are skipped')
+            return
+        _scan_records(scan, records, 0, len(records), base=0, where=f'{where} (inside)')
+        return
+    if body + 32 > end:
+        scan.problems.append(f'{where}: cut short in its header; nothing in it is complete')
+        return
+    *_, clen = _CHUNK_HEAD.unpack_from(view, body)
+    if clen:
+        scan.problems.append(f'{where}: compressed and cut short; its messages are lost')
+        return
+    start = body + 40
+    records_end = start + _U64.unpack_from(view, body + 32)[0]
+    _scan_records(scan, view, start, min(end, records_end), base=0,
+                  where=f'{where} (cut short)')
+
+
+def scan_mcap(path: str | os.PathLike[str]) -> McapScan:
+    """Read every complete record of an MCAP file, with or without its summary and footer.
+
+    Never writes. Raises :class:`BagError` if the file cannot be read or is not MCAP.
+    """
+    from mcap.records import Metadata
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise BagError(f'{path}: cannot read: {err.strerror or err}') from err
+    if data[:8] != _MAGIC:
+        raise BagError(f'{path}: not an MCAP file (no MCAP magic at the start)')
+    view = memoryview(data)
+    scan = McapScan(path=path, size=len(data))
+    pos = 8
+    while True:
+        if pos >= scan.size:
+            scan.problems.append(f'file ends at byte {scan.size} without the MCAP footer')
+            break
+        if pos + 9 > scan.size:
+            scan.problems.append(f'incomplete record header at byte {pos} (file ends at '
+                                 f'{scan.size})')
+            break
+        op, length = _RECORD.unpack_from(view, pos)
+        nxt = pos + 9 + length
+        if op == 0x06:
+            _scan_chunk(scan, view, pos, scan.size)
+            if nxt > scan.size:
+                scan.problems.append(f'file ends at byte {scan.size} inside the chunk at '
+                                     f'byte {pos}')
+                break
+        elif nxt > scan.size:
+            name = _OPCODES.get(op, f'opcode 0x{op:02x}')
+            scan.problems.append(f'incomplete {name} record at byte {pos} (file ends at '
+                                 f'{scan.size})')
+            break
+        elif op in (0x03, 0x04, 0x05):
+            _scan_records(scan, view, pos, nxt, base=0, where='data section')
+        elif op == 0x0C:
+            meta = Metadata.read(_mcap_stream(view[pos + 9:nxt]))
+            if meta.name == 'rosbag2':
+                scan.rosbag2_metadata = meta.metadata.get('serialized_metadata')
+        elif op == 0x0F:                          # data end: the summary repeats what we have
+            scan.complete = True
+            break
+        elif op == 0x02:
+            scan.complete = True
+            break
+        pos = nxt
+    if scan.complete:
+        scan.problems.clear()
+    return scan
+
+
+@dataclass
+class RepairResult:
+    """What :func:`repair_bag` did: ``topics`` maps topic -> (type, messages recovered)."""
+
+    out: Path
+    sources: list[Path]
+    topics: dict[str, tuple[str, int]]
+    complete: bool
+    problems: list[str]
+    dropped: dict[str, int]        # reason -> messages that could not be kept
+
+    @property
+    def messages(self) -> int:
+        return sum(n for _, n in self.topics.values())
+
+
+def _natural_key(path: Path) -> tuple[Any, ...]:
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r'(\d+)', path.name))
+
+
+def unfinished_storage(src: str | os.PathLike[str]) -> tuple[list[Path], Path, Path]:
+    """Locate the MCAP file(s) of a bag, finished or not: (files, input root, default out).
+
+    ``src`` is a bag directory (with or without metadata.yaml), a writer's
+    ``<path>.partial-<pid>`` directory, or an ``.mcap`` file. The input root is the directory
+    nothing may be written into (the partial directory, else the bag directory). The default
+    output is the path the writer meant to create (for a partial directory, when it does not
+    exist yet), else ``<bag name>_repaired`` beside the input root.
+    """
+    src = Path(src)
+    if not src.exists():
+        raise BagError(f'{src}: no such file or directory')
+    if src.is_file():
+        files, bagdir = [src], src.parent
+    else:
+        bagdir = src
+        files = sorted(src.glob('*.mcap'), key=_natural_key)
+        if not files:
+            subs = sorted(d for d in src.iterdir() if d.is_dir() and any(d.glob('*.mcap')))
+            if len(subs) != 1:
+                what = 'no .mcap file' if not subs else f'{len(subs)} bag directories'
+                raise BagError(f'{src}: {what} in it (expected a bag directory, a '
+                               '<bag>.partial-<pid> directory or an .mcap file)')
+            bagdir = subs[0]
+            files = sorted(bagdir.glob('*.mcap'), key=_natural_key)
+    m = _PARTIAL_RE.fullmatch(bagdir.parent.name)
+    intended = None
+    if m and m.group('name') == bagdir.name:      # <bag>.partial-<pid>/<bag>/
+        root, intended = bagdir.parent, bagdir.parent.with_name(bagdir.name)
+    elif src.is_file() and not (bagdir / 'metadata.yaml').exists():
+        root = src                                # a lone .mcap file
+    else:
+        root = bagdir
+    if intended is not None and not (intended.exists() or intended.is_symlink()):
+        default = intended
+    else:
+        stem = src.stem if root == src else bagdir.name
+        default = root.with_name(f'{stem}_repaired')
+    return files, root, default
+
+
+def _type_hash(source: Path, topic_name: str, msgtype: str, encoding: str, definition: str,
+               known: str | None) -> str:
+    """RIHS01 hash of a recovered topic's type: stored, else from the typestore or schema."""
+    if known:
+        return known
+    store = _typestore()
+    if msgtype in store.types:
+        return store.hash_rihs01(msgtype)
+    try:
+        from rosbags.typesys import get_types_from_idl, get_types_from_msg
+
+        store = get_typestore(Stores.ROS2_JAZZY)
+        parse = get_types_from_idl if encoding == 'ros2idl' else get_types_from_msg
+        types = parse(definition) if encoding == 'ros2idl' else parse(definition, msgtype)
+        store.register(types)
+        return store.hash_rihs01(msgtype)
+    except Exception as err:  # noqa: BLE001 (any parser failure means: cannot type it)
+        raise BagError(f'{source}: topic {topic_name}: cannot determine the type hash of '
+                       f'{msgtype} from its stored definition: {err}') from err
+
+
+def _check_repair_target(out: Path, root: Path, files: Sequence[Path]) -> None:
+    """The input is never modified: refuse an output that is, contains or lies in it."""
+    o, r = out.resolve(), root.resolve()
+    if o == r or o.is_relative_to(r) or r.is_relative_to(o) or \
+            any(o == f.resolve() for f in files):
+        raise BagError(f'{out}: is or overlaps the bag being repaired ({root}); choose '
+                       'another --out')
+
+
+def repair_bag(src: str | os.PathLike[str], out: str | os.PathLike[str] | None = None, *,
+               force: bool = False) -> RepairResult:
+    """Write every complete message of an unfinished (or any) bag into a proper new bag.
+
+    Keeps each message's topic, type and log time (publish time is set to the log time, as
+    rosbags writes it), the offered QoS and the type hash of each topic, and the bag's custom
+    data (from the metadata rosbag2 stores at close, an existing metadata.yaml, or else the
+    recorded scenario topic). The input is only read. Raises :class:`BagError`.
+    """
+    files, root, default = unfinished_storage(src)
+    bagdir = files[0].parent
+    out_path = Path(out) if out is not None else default
+    _check_repair_target(out_path, root, files)
+    _check_target(out_path, force)
+    scans = [scan_mcap(f) for f in files]
+    meta: dict[str, Any] = {}
+    old_yaml = bagdir / 'metadata.yaml'
+    texts = [s.rosbag2_metadata for s in scans if s.rosbag2_metadata]
+    if old_yaml.is_file():
+        with suppress(OSError):
+            texts.append(old_yaml.read_text(encoding='utf-8'))
+    for text in texts:
+        with suppress(Exception):
+            import yaml
+
+            loaded = yaml.safe_load(text)
+            if isinstance(loaded, dict) and isinstance(
+                    loaded.get('rosbag2_bagfile_information'), dict):
+                meta = loaded['rosbag2_bagfile_information']
+                break
+    stored_hashes = {t['topic_metadata']['name']: t['topic_metadata'].get(
+                     'type_description_hash') for t in meta.get('topics_with_message_count', [])
+                     if isinstance(t, dict) and 'topic_metadata' in t}
+    custom = {str(k): str(v) for k, v in (meta.get('custom_data') or {}).items()}
+
+    from rosbags.rosbag2.metadata import parse_qos
+
+    topics: dict[str, tuple[str, int]] = {}
+    dropped: dict[str, int] = {}
+    problems = [f'{s.path}: {p}' for s in scans for p in s.problems]
+    with BagStreamWriter(out_path, force=force) as writer:
+        for scan in scans:
+            routes: dict[int, str] = {}
+            for cid, (name, sid, encoding, cmeta) in scan.channels.items():
+                if sid not in scan.schemas:
+                    continue                      # schemaless: counted as dropped below
+                msgtype, schema_encoding, definition = scan.schemas[sid]
+                if name in topics:
+                    if topics[name][0] != msgtype:
+                        raise BagError(f'{scan.path}: topic {name} has two types, '
+                                       f'{topics[name][0]} and {msgtype}')
+                    routes[cid] = name
+                    continue
+                try:
+                    qos = parse_qos(cmeta.get('offered_qos_profiles', ''))
+                except Exception:  # noqa: BLE001 (unreadable QoS: store none)
+                    qos = []
+                rihs01 = _type_hash(scan.path, name, msgtype, schema_encoding, definition,
+                                    cmeta.get('topic_type_hash') or stored_hashes.get(name))
+                writer.add_topic_definition(name, msgtype, msgdef=definition, rihs01=rihs01,
+                                            qos_profiles=qos, serialization_format=encoding)
+                topics[name] = (msgtype, 0)
+                routes[cid] = name
+            for cid, log_time, data in scan.messages:
+                name = routes.get(cid)
+                if name is None:
+                    reason = ('its channel has no schema' if cid in scan.channels
+                              else 'its channel record was lost')
+                    dropped[reason] = dropped.get(reason, 0) + 1
+                    continue
+                writer.write(name, log_time, data)
+                msgtype, count = topics[name]
+                topics[name] = (msgtype, count + 1)
+        if SCENARIO_KEY not in custom and topics.get(SCENARIO_TOPIC, ('', 0))[1]:
+            for scan in scans:
+                cids = {c for c, ch in scan.channels.items() if ch[0] == SCENARIO_TOPIC}
+                first = next((d for c, _, d in scan.messages if c in cids), None)
+                if first is not None:
+                    with suppress(Exception):
+                        custom[SCENARIO_KEY] = _typestore().deserialize_cdr(
+                            bytes(first), STRING).data
+                    break
+        for key, value in custom.items():
+            writer.set_custom_data(key, value)
+        if not topics:
+            raise BagError(f'{bagdir}: nothing to recover (no complete channel with a '
+                           'schema); ' + '; '.join(problems or ['the file is empty']))
+    return RepairResult(out=out_path, sources=files, topics=topics,
+                        complete=all(s.complete for s in scans), problems=problems,
+                        dropped=dropped)

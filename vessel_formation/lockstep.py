@@ -237,31 +237,32 @@ class SimEngine(Engine):
 
 
 class InjectorEngine(Engine):
-    """Disturbance injector: on odometry at t_k it publishes tau_d one step ahead (t_k+1; at
-    k = 0 also t_0), so the simulator can hold tau_d linearly over the next interval."""
+    """Disturbance injector: tau_d(t_k) for every sample of the run.
+
+    tau_d is a known function of time, so the injector needs no input: it publishes every
+    sample at once when the graph has connected (off the lock-step critical path, in one burst
+    that costs far less per message than one wake-up per step), and the simulator picks the
+    samples it needs by stamp. Memory: one WrenchStamped (84 bytes) per sample per subscriber.
+    """
 
     role = 'disturbance_injector'
 
     def input_keys(self) -> list[Key]:
-        return [Key(self.vessel, ODOM)]
+        return []
 
     def output_key(self) -> Key:
         return Key(self.vessel, DISTURBANCE_TRUE)
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
-        return [(Key(self.vessel, ODOM), self.clock.stamp(k))]
+        return []
 
     def sample(self, stamp_ns: int) -> np.ndarray:
         return np.asarray(self.scenario.vessels[self.vessel].disturbance(stamp_to_s(stamp_ns)),
                           dtype=float)
 
     def _step(self, k: int) -> list[Emission]:
-        out = []
-        first = 0 if k == 0 else k + 1
-        for j in range(first, min(k + 1, self.clock.n_steps) + 1):
-            s = self.clock.stamp(j)
-            out.append(Emission(self.output_key(), s, self.sample(s)))
-        return out
+        s = self.clock.stamp(k)
+        return [Emission(self.output_key(), s, self.sample(s))]
 
 
 class ObserverEngine(Engine):

@@ -34,11 +34,13 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
+from std_msgs.msg import String
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from vessel_formation.errors import ConfigError
 from vessel_formation.graph import ODOM
-from vessel_formation.lockstep import Emission, Engine, Key, expected_subscribers
+from vessel_formation.lockstep import (Emission, Engine, Key, expected_subscribers,
+                                       scenario_engines)
 from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
 from vessel_formation.dynamics import quaternion_to_yaw, yaw_to_quaternion
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, first_non_finite
@@ -50,11 +52,66 @@ DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE,
                       history=HistoryPolicy.KEEP_ALL, depth=1)
 
+#: a burst of more samples than this is published in chunks, each acknowledged before the next
+#: (a keep-all writer's history is bounded: publishing far ahead of the readers fails)
+PUBLISH_CHUNK = 500
+
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
 EXIT_TIMEOUT = 3
 
 MODES = ('lockstep', 'realtime')
+
+
+READY_TOPIC = '/vessel_formation/ready'
+#: every node's "connected" announcement stays available to late joiners
+READY_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                       history=HistoryPolicy.KEEP_LAST, depth=1000)   # readers: one per node
+
+
+class StartBarrier:
+    """Run-wide start without loss: DDS matching is asymmetric (a writer can see a reader
+    before the reader sees the writer, and a volatile reader drops what came first), so each
+    node announces itself on ``/vessel_formation/ready`` once its own endpoints are matched in
+    both directions, and nobody publishes data before every node of the run has announced."""
+
+    def __init__(self, node: Node, expected_nodes: int) -> None:
+        self.node = node
+        self.expected = expected_nodes
+        self.seen: set[str] = set()
+        self.announced = False
+        self._pub = node.create_publisher(String, READY_TOPIC, READY_QOS)
+        node.create_subscription(String, READY_TOPIC, lambda m: self.seen.add(m.data),
+                                 READY_QOS)
+
+    def update(self, locally_connected: bool) -> bool:
+        """Announce once locally connected; True once every node has announced."""
+        if locally_connected and not self.announced:
+            self._pub.publish(String(data=self.node.get_fully_qualified_name()))
+            self.announced = True
+        return self.announced and len(self.seen) >= self.expected
+
+    def status(self) -> str:
+        return f'{len(self.seen)} of {self.expected} nodes ready ({", ".join(sorted(self.seen))})'
+
+
+def run_node_count(scenario: Scenario, recording: bool) -> int:
+    """Nodes of a run of ``scenario``: one per role and vessel, plus the recorder."""
+    return len(scenario_engines(scenario)) + int(recording)
+
+
+def endpoint_gaps(publishers: list[tuple[Any, int]], subscriptions: list[Any]) -> list[str]:
+    """What keeps a node's endpoints from being matched: writer side and reader side."""
+    gaps = []
+    for pub, expected in publishers:
+        have = pub.get_subscription_count()
+        if have < expected:
+            gaps.append(f'{pub.topic_name} has {have} of {expected} subscribers')
+    for sub in subscriptions:
+        if sub.get_publisher_count() < 1:
+            gaps.append(f'{sub.topic_name} has no publisher')
+    return gaps
 
 
 class StartupError(Exception):
@@ -90,6 +147,12 @@ class EngineNode(Node):
                                                 'connected after this long [s, wall time]')
         self.recording = bool(self._param('recording', False, 'a recorder subscribes to every '
                                           'topic: wait for it before the first step'))
+        batch_ms = self._param('batch_ms', 5.0, 'a node whose output no node of the loop waits '
+                               'for (a leaf: e.g. an observer without feed-forward) takes its '
+                               'inputs in batches this often [ms, wall]: fewer wake-ups; 0: '
+                               'off')
+        if not isinstance(batch_ms, (int, float)) or batch_ms < 0:
+            raise StartupError(f'parameter batch_ms: must be a number >= 0 (got {batch_ms!r})')
         self.scenario = self.configure(self.scenario)
         try:
             self.engine = self.ENGINE(self.scenario, self.vessel)
@@ -106,6 +169,8 @@ class EngineNode(Node):
         self._encode, msg_type = self._encoder(out)
         self.publisher = self.create_publisher(msg_type, out.topic, DATA_QOS)
         self._expected = expected_subscribers(self.scenario, out, recording=self.recording)
+        leaf = expected_subscribers(self.scenario, out, recording=False) == 0
+        self.batch_s = batch_ms / 1000.0 if leaf else 0.0
         self.inputs = []
         for key in self.engine.inboxes:
             msg_cls, decode = ((Odometry, decode_odometry) if key.role == ODOM
@@ -113,6 +178,14 @@ class EngineNode(Node):
             self.inputs.append(self.create_subscription(
                 msg_cls, key.topic, self._callback(key, decode), DATA_QOS, raw=True))
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        ready_nodes = self._param('ready_nodes', 0, 'nodes of the run that must be connected '
+                                  'before anyone starts; 0: the scenario\'s graph (plus the '
+                                  'recorder when recording)')
+        if not isinstance(ready_nodes, int) or ready_nodes < 0:
+            raise StartupError(f'parameter ready_nodes: must be an integer >= 0 '
+                               f'(got {ready_nodes!r})')
+        self.barrier = StartBarrier(self, ready_nodes or run_node_count(self.scenario,
+                                                                        self.recording))
         # periodic checks: rclpy timers under an executor, poll() under the lean loop
         self._periodic = [[0.01, 0.0, self._startup_check], [0.25, 0.0, self._watchdog],
                           [1.0, 0.0, self._publish_diagnostics]]
@@ -221,8 +294,10 @@ class EngineNode(Node):
         if not self._ready:
             self._pending.extend(emissions)
             return
-        for em in emissions:
+        for i, em in enumerate(emissions, 1):
             self.publish(em)
+            if i % PUBLISH_CHUNK == 0:        # a burst (the injector's): let readers keep up
+                self._wait_acked()
         if self.engine.k != self._k_seen:
             self._k_seen = self.engine.k
             self._t_progress = self._now()
@@ -232,37 +307,40 @@ class EngineNode(Node):
     def publish(self, em: Emission) -> None:
         self.publisher.publish(self._encode(em))
 
+    def _wait_acked(self) -> bool:
+        """Block until every subscriber acknowledged every sample (False after the timeout)."""
+        deadline = self._now() + self.input_timeout_s
+        while not self.publisher.wait_for_all_acked(Duration(seconds=0.5)):
+            if self._now() > deadline or not self.context.ok():
+                self.get_logger().error(f'{self.publisher.topic_name}: not every subscriber '
+                                        f'acknowledged within {self.input_timeout_s:g} s')
+                return False
+        return True
+
     def _finish(self, code: int, why: str) -> None:
         if code == EXIT_OK:
-            self.publisher.wait_for_all_acked(Duration(seconds=5.0))
+            # stay until every subscriber has every sample: exiting earlier would lose them
+            if not self._wait_acked():
+                code = EXIT_TIMEOUT
             cpu = time.process_time() - self._cpu_ready
             per_step = 1e6 * cpu / max(1, self.engine.k)
-            self.get_logger().info(f"{why} ({self.engine.k} steps, {per_step:.0f} "
-                                   'us CPU per step)')
+            if code == EXIT_OK:
+                self.get_logger().info(f"{why} ({self.engine.k} steps, {per_step:.0f} "
+                                       'us CPU per step)')
         else:
             self.get_logger().error(why)
         self.exit_code = code
 
     # ------------------------------------------------------------------ timers
-    def _connection_gaps(self) -> list[str]:
-        gaps = []
-        have = self.publisher.get_subscription_count()
-        if have < self._expected:
-            gaps.append(f'{self.publisher.topic_name} has {have} of {self._expected} '
-                        'subscribers')
-        for sub in self.inputs:
-            if self.count_publishers(sub.topic_name) < 1:
-                gaps.append(f'{sub.topic_name} has no publisher')
-        return gaps
-
     def _startup_check(self) -> None:
         if self._ready or self.exit_code is not None:
             return
-        gaps = self._connection_gaps()
-        if gaps:
+        gaps = endpoint_gaps([(self.publisher, self._expected)], self.inputs)
+        if not self.barrier.update(not gaps):
             if self._now() - self._t_start > self.startup_timeout_s:
+                why = '; '.join(gaps) if gaps else self.barrier.status()
                 self._finish(EXIT_TIMEOUT, 'the graph did not connect within '
-                             f'{self.startup_timeout_s:g} s: ' + '; '.join(gaps))
+                             f'{self.startup_timeout_s:g} s: {why}')
             return
         self._ready = True
         self._cpu_ready = time.process_time()

@@ -1,5 +1,6 @@
-"""``disturbance_injector``: publishes the vessel's true disturbance tau_d on
-``/<v>/disturbance_true``, one sample ahead of the odometry on ``/<v>/odom`` it follows."""
+"""``disturbance_injector``: publishes the vessel's true disturbance tau_d(t_k) on
+``/<v>/disturbance_true`` for every sample of the run, in one burst once the graph has
+connected (tau_d is a known function of time; the simulator picks samples by stamp)."""
 from __future__ import annotations
 
 import sys

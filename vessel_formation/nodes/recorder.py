@@ -27,7 +27,8 @@ from vessel_formation.bag import (ODOMETRY, SCENARIO_KEY, SCENARIO_TOPIC, STRING
 from vessel_formation.errors import ConfigError, VesselFormationError
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import Key, scenario_engines
-from vessel_formation.nodes.base import DATA_QOS, EXIT_OK, EXIT_TIMEOUT, StartupError, describe
+from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, StartBarrier,
+                                         StartupError, describe, endpoint_gaps)
 from vessel_formation.nodes.cdr import stamp_ns
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
@@ -53,6 +54,8 @@ class RecorderNode(Node):
         force = bool(param('force', False, 'replace an existing output bag'))
         duration = param('duration_s', 0.0, 'simulated time [s]; 0: the scenario\'s')
         rate = param('rate_hz', 0.0, 'sample rate [Hz]; 0: the scenario\'s')
+        self.batch_s = float(param('batch_ms', 5.0, 'take messages in batches this often '
+                                   '[ms, wall]: fewer wake-ups; 0: off')) / 1000.0
         self.input_timeout_s = float(param('input_timeout_s', 10.0, 'close the bag and exit 3 '
                                            'after this long [s, wall] without a message'))
         self.startup_timeout_s = float(param('startup_timeout_s', 30.0, 'exit 3 if no '
@@ -85,6 +88,8 @@ class RecorderNode(Node):
         self.writer.write(SCENARIO_TOPIC, 0, string_cls(data=text))
         self.writer.set_custom_data(SCENARIO_KEY, text)
         self.bag_path = Path(out)
+        self.subscriptions_data = [s for s in self.subscriptions]
+        self.barrier = StartBarrier(self, 0)
         self.exit_code: int | None = None
         self._t_start = self._now()
         self._t_last: float | None = None
@@ -98,7 +103,7 @@ class RecorderNode(Node):
         now = self._now()
         if now >= self._next_check:
             self._watchdog()
-            self._next_check = now + 0.25
+            self._next_check = now + (0.25 if self.barrier.announced else 0.01)
         return max(0.0, self._next_check - now)
 
     def _now(self) -> float:
@@ -122,6 +127,8 @@ class RecorderNode(Node):
     def _watchdog(self) -> None:
         if self.exit_code is not None:
             return
+        if not self.barrier.announced:          # join the run's start barrier when connected
+            self.barrier.update(not endpoint_gaps([], self.subscriptions_data))
         now = self._now()
         if self._t_last is None:
             if now - self._t_start > self.startup_timeout_s:

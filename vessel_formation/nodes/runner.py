@@ -10,10 +10,12 @@ pytest integration tests do that), where rclpy timers call the same periodic che
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerGuardCondition
@@ -64,8 +66,11 @@ class LeanLoop:
     def run(self) -> None:
         """Spin until the node reports ``finished`` or the context shuts down."""
         node = self.node
+        batch_s = float(getattr(node, 'batch_s', 0.0))
         while not node.finished:
             self.spin_once(node.poll())
+            if batch_s:
+                time.sleep(batch_s)        # let inputs queue up: one wake-up takes many
 
     def destroy(self) -> None:
         self._signal.destroy()
@@ -107,6 +112,10 @@ def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None, *,
         return EXIT_BAD_PARAMETER
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_INTERRUPTED
+    except RCLError:
+        if node is not None and not node.context.ok():   # shut down while publishing
+            return EXIT_INTERRUPTED
+        raise
     finally:
         if node is not None and on_exit is not None:
             on_exit(node)
