@@ -24,7 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,13 +41,23 @@ def _env(domain: int) -> dict[str, str]:
 
 # ---------------------------------------------------------------------- pair processes
 
-def _peer(role: str, count: int, deadline_s: float) -> int:
+def _drive(node: Any, lean: bool) -> Callable[[float], None]:
+    """A spin-once function: the nodes' lean wait-set loop, or rclpy's stock executor."""
+    from vessel_formation.nodes.runner import LeanLoop, make_executor
+
+    if lean:
+        return LeanLoop(node).spin_once
+    executor = make_executor(node.context)
+    executor.add_node(node)
+    return lambda timeout: executor.spin_once(timeout_sec=timeout)
+
+
+def _peer(role: str, count: int, lean: bool) -> int:
     """Child process: 'pong' echoes odometry back; 'sink' counts a stream and reports CPU."""
     import rclpy
     from nav_msgs.msg import Odometry
 
     from vessel_formation.nodes.base import DATA_QOS
-    from vessel_formation.nodes.runner import make_executor
 
     rclpy.init()
     node = rclpy.create_node(f'bench_{role}')
@@ -55,74 +65,77 @@ def _peer(role: str, count: int, deadline_s: float) -> int:
     cpu0 = [0.0]
     pub = node.create_publisher(Odometry, '/bench/pong', DATA_QOS)
 
-    def on_msg(msg: Odometry) -> None:
+    def on_msg(msg: Any) -> None:
         if got[0] == 0:
             cpu0[0] = time.process_time()
         got[0] += 1
         if role == 'pong':
             pub.publish(msg)
 
-    node.create_subscription(Odometry, '/bench/ping', on_msg, DATA_QOS)
-    executor = make_executor(node.context)
-    executor.add_node(node)
-    end = time.monotonic() + deadline_s
+    node.create_subscription(Odometry, '/bench/ping', on_msg, DATA_QOS, raw=lean)
+    spin = _drive(node, lean)
+    end = time.monotonic() + 120.0
     while got[0] < count and time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.1)
+        spin(0.1)
     cpu = time.process_time() - cpu0[0]
     if role == 'sink':
         print(json.dumps({'received': got[0], 'cpu_s': cpu}), flush=True)
     pub.wait_for_all_acked()
-    executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
 
 
-def _pair(role: str, count: int, domain: int) -> dict[str, Any]:
-    """Run one ping-pong or stream measurement against a peer process."""
+def _pair(role: str, count: int, domain: int, lean: bool) -> dict[str, Any]:
+    """One ping-pong or paced-stream measurement against a peer process.
+
+    ``lean``: raw bytes and the nodes' wait-set loop on both sides; else stock rclpy (message
+    objects, SingleThreadedExecutor). The stream is paced at 1 kHz, like lock-step traffic.
+    """
     import rclpy
     from nav_msgs.msg import Odometry
 
     from vessel_formation.nodes.base import DATA_QOS
-    from vessel_formation.nodes.runner import make_executor
 
-    peer = subprocess.Popen([sys.executable, '-m', 'vessel_formation.cli.bench', '--peer',
-                             role, '--count', str(count)], env=_env(domain),
-                            stdout=subprocess.PIPE, text=True)
+    cmd = [sys.executable, '-m', 'vessel_formation.cli.bench', '--peer', role, '--count',
+           str(count)] + (['--lean'] if lean else [])
+    peer = subprocess.Popen(cmd, env=_env(domain), stdout=subprocess.PIPE, text=True)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node('bench_main', context=ctx)
     try:
         pub = node.create_publisher(Odometry, '/bench/ping', DATA_QOS)
         back = [0]
-        node.create_subscription(Odometry, '/bench/pong', lambda m: back.__setitem__(
-            0, back[0] + 1), DATA_QOS)
-        executor = make_executor(ctx)
-        executor.add_node(node)
+        sub = node.create_subscription(Odometry, '/bench/pong', lambda m: back.__setitem__(
+            0, back[0] + 1), DATA_QOS, raw=lean)
+        spin = _drive(node, lean)
         end = time.monotonic() + 60
         while time.monotonic() < end and (pub.get_subscription_count() < 1 or (
-                role == 'pong' and node.count_publishers('/bench/pong') < 1)):
-            executor.spin_once(timeout_sec=0.05)
+                role == 'pong' and sub.get_publisher_count() < 1)):
+            spin(0.05)
+        time.sleep(0.5)                    # let the peer match our writer too
         msg = Odometry()
-        t0 = time.perf_counter()
         if role == 'pong':
+            t0 = time.perf_counter()
             for k in range(count):
                 msg.header.stamp.nanosec = k
                 pub.publish(msg)
                 while back[0] <= k and time.monotonic() < end:
-                    executor.spin_once(timeout_sec=0.1)
-            wall = time.perf_counter() - t0
-            result = {'round_trips_per_s': count / wall}
+                    spin(0.1)
+            result = {'round_trips_per_s': count / (time.perf_counter() - t0)}
         else:
+            t0 = time.perf_counter()
             for k in range(count):
                 msg.header.stamp.nanosec = k
                 pub.publish(msg)
+                delay = t0 + (k + 1) * 1e-3 - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
             pub.wait_for_all_acked()
             out, _ = peer.communicate(timeout=120)
             sink = json.loads(out.strip().splitlines()[-1])
             result = {'cpu_us_per_delivery': 1e6 * sink['cpu_s'] / max(1, sink['received']),
                       'received': sink['received']}
-        executor.shutdown()
         return result
     finally:
         node.destroy_node()
@@ -188,9 +201,10 @@ def _main(argv: list[str]) -> int:
     p.add_argument('--json', action='store_true')
     p.add_argument('--peer', choices=('pong', 'sink'), help=argparse.SUPPRESS)
     p.add_argument('--count', type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument('--lean', action='store_true', help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.peer:
-        return _peer(args.peer, args.count, 120.0)
+        return _peer(args.peer, args.count, args.lean)
     import domain_coordinator
 
     rows: dict[str, list[float]] = {}
@@ -198,52 +212,50 @@ def _main(argv: list[str]) -> int:
     with domain_coordinator.domain_id() as domain:
         for rep in range(args.repeat):
             print(f'bench: repetition {rep + 1}/{args.repeat}', file=sys.stderr)
-            rt = _pair('pong', args.pairs, domain)
-            rows.setdefault('dds_round_trips_per_s', []).append(rt['round_trips_per_s'])
-            sink = _pair('sink', args.pairs * 2, domain)
-            rows.setdefault('pair_cpu_us_per_delivery', []).append(sink['cpu_us_per_delivery'])
+            for lean, tag in ((False, 'stock'), (True, 'lean')):
+                rt = _pair('pong', args.pairs, domain, lean)
+                rows.setdefault(f'{tag}_round_trips_per_s', []).append(rt['round_trips_per_s'])
+                sink = _pair('sink', args.pairs, domain, lean)
+                rows.setdefault(f'{tag}_cpu_us_per_delivery', []).append(
+                    sink['cpu_us_per_delivery'])
             g = _graph_run(args.scenario, args.duration, domain)
             graph_runs.append(g)
             for key in ('steps_per_s', 'real_time_factor', 'cpu_us_per_delivery',
                         'wall_total_s'):
                 rows.setdefault(f'graph_{key}', []).append(g[key])
     med = {k: statistics.median(v) for k, v in rows.items()}
+    g0 = graph_runs[0]
     result = {
         'machine': {'cpus': os.cpu_count(), 'python': sys.version.split()[0]},
         'scenario': str(args.scenario), 'duration_s': args.duration, 'repeat': args.repeat,
-        'dds_round_trips_per_s': med['dds_round_trips_per_s'],
-        'pair_cpu_us_per_delivery': med['pair_cpu_us_per_delivery'],
-        'node_graph': [{'n': len(graph_runs[0]['samples_recorded']), 'mode': 'multi_process',
+        'dds_round_trips_per_s': med['lean_round_trips_per_s'],
+        'dds_round_trips_per_s_stock': med['stock_round_trips_per_s'],
+        'pair_cpu_us_per_delivery': {'stock': med['stock_cpu_us_per_delivery'],
+                                     'lean': med['lean_cpu_us_per_delivery']},
+        'node_graph': [{'n': len(g0['samples_recorded']), 'mode': 'multi_process',
                         'steps_per_s': med['graph_steps_per_s'],
                         'real_time_factor': med['graph_real_time_factor'],
-                        'deliveries_per_step': graph_runs[0]['deliveries_per_step'],
+                        'deliveries_per_step': g0['deliveries_per_step'],
                         'cpu_us_per_delivery': med['graph_cpu_us_per_delivery'],
-                        'wall_total_s': med['graph_wall_total_s'],
-                        'recording': True}],
-        'runs': {k: v for k, v in rows.items()},
+                        'wall_total_s': med['graph_wall_total_s'], 'recording': True}],
+        'runs': rows,
     }
-    table = [
-        f"{'quantity':<52}{'median':>12}   runs",
-        f"{'DDS round trips / s (2 processes, Odometry)':<52}"
-        f"{med['dds_round_trips_per_s']:>12.0f}   "
-        + ', '.join(f'{x:.0f}' for x in rows['dds_round_trips_per_s']),
-        f"{'bare pub/sub pair: CPU us per delivery':<52}"
-        f"{med['pair_cpu_us_per_delivery']:>12.1f}   "
-        + ', '.join(f'{x:.1f}' for x in rows['pair_cpu_us_per_delivery']),
-        f"{'node graph: simulated steps / wall s (run phase)':<52}"
-        f"{med['graph_steps_per_s']:>12.0f}   "
-        + ', '.join(f'{x:.0f}' for x in rows['graph_steps_per_s']),
-        f"{'node graph: real-time factor':<52}{med['graph_real_time_factor']:>12.2f}   "
-        + ', '.join(f'{x:.2f}' for x in rows['graph_real_time_factor']),
-        f"{'node graph: deliveries per step':<52}"
-        f"{graph_runs[0]['deliveries_per_step']:>12d}",
-        f"{'node graph: CPU us per delivery (all processes)':<52}"
-        f"{med['graph_cpu_us_per_delivery']:>12.1f}   "
-        + ', '.join(f'{x:.1f}' for x in rows['graph_cpu_us_per_delivery']),
-        f"{'node graph: wall s incl. start-up and shutdown':<52}"
-        f"{med['graph_wall_total_s']:>12.1f}",
-    ]
-    print('\n'.join(table), file=sys.stderr if args.json else sys.stdout)
+    lines = [f"{'quantity':<56}{'median':>10}   runs"]
+
+    def row(label: str, key: str, fmt: str) -> None:
+        lines.append(f'{label:<56}{format(med[key], fmt):>10}   '
+                     + ', '.join(format(x, fmt) for x in rows[key]))
+
+    row('DDS round trips/s, 2 processes, lean loop + raw', 'lean_round_trips_per_s', '.0f')
+    row('DDS round trips/s, 2 processes, stock rclpy', 'stock_round_trips_per_s', '.0f')
+    row('bare pub/sub pair, 1 kHz: CPU us/delivery, lean', 'lean_cpu_us_per_delivery', '.1f')
+    row('bare pub/sub pair, 1 kHz: CPU us/delivery, stock', 'stock_cpu_us_per_delivery', '.1f')
+    row('node graph: simulated steps / wall s (run phase)', 'graph_steps_per_s', '.0f')
+    row('node graph: real-time factor', 'graph_real_time_factor', '.2f')
+    lines.append(f"{'node graph: deliveries per step':<56}{g0['deliveries_per_step']:>10d}")
+    row('node graph: CPU us per delivery (all processes)', 'graph_cpu_us_per_delivery', '.1f')
+    row('node graph: wall s incl. start-up and shutdown', 'graph_wall_total_s', '.1f')
+    print('\n'.join(lines), file=sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json.dumps(result))
     return 0

@@ -323,9 +323,11 @@ class EngineNode(Node):
             if not self._wait_acked():
                 code = EXIT_TIMEOUT
             cpu = time.process_time() - self._cpu_ready
-            per_step = 1e6 * cpu / max(1, self.engine.k)
+            steps = max(1, self.engine.k)
+            wall = self._now() - self._t_ready
             if code == EXIT_OK:
-                self.get_logger().info(f"{why} ({self.engine.k} steps, {per_step:.0f} "
+                self.get_logger().info(f'{why}: {self.engine.k} steps in {wall:.2f} s wall '
+                                       f'({steps / wall:.0f} steps/s, {1e6 * cpu / steps:.0f} '
                                        'us CPU per step)')
         else:
             self.get_logger().error(why)
@@ -344,6 +346,7 @@ class EngineNode(Node):
             return
         self._ready = True
         self._cpu_ready = time.process_time()
+        self._t_ready = self._now()
         self._startup_timer.cancel()          # no more wake-ups at 100 Hz once running
         self._t_progress = self._now()
         pending, self._pending = self._pending, []
