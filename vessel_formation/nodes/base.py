@@ -47,14 +47,19 @@ from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, first_non_fin
 from vessel_formation.nodes.messages import WORLD_FRAME, base_frame
 from vessel_formation.scenario import Scenario, load_scenario
 
-#: Lossless lock-step QoS: reliable, keep-all (the writer waits rather than drop samples).
+#: Lock-step data QoS: reliable, volatile, keep-last with a deep history. Acknowledgements
+#: reach a Fast DDS writer only at its heartbeat period (3 s by default), so flow control by
+#: acknowledgement (keep-all, wait_for_all_acked) would pace a run at one burst per heartbeat;
+#: a 10000-sample history instead lets a reader lag that far behind without loss (the
+#: recorder, which is not in the loop, typically lags a few samples).
+DATA_DEPTH = 10000
 DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE,
-                      history=HistoryPolicy.KEEP_ALL, depth=1)
+                      history=HistoryPolicy.KEEP_LAST, depth=DATA_DEPTH)
 
-#: a burst of more samples than this is published in chunks, each acknowledged before the next
-#: (a keep-all writer's history is bounded: publishing far ahead of the readers fails)
-PUBLISH_CHUNK = 500
+#: a longer burst (the injector's, on long runs) waits for acknowledgements every this many
+#: samples, so the writer never overwrites a sample a reader has not received
+PUBLISH_CHUNK = DATA_DEPTH
 
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
