@@ -155,9 +155,9 @@ def test_dead_node_is_reported_and_its_dependants_exit_within_timeout(graph) -> 
     nodes.remove(victim)
     assert spin_until(ex, lambda: all(n.finished for n in nodes), 30.0)
     codes = {(n.get_namespace(), n.get_name()): n.exit_code for n in nodes}
-    # the leader hears nobody and the injectors need no input: they complete; everything
-    # downstream of vessel_2's missing commands stalls and says so
-    done = {k for k in codes if k[0] == '/vessel_1' or k[1] == 'disturbance_injector'}
+    # the leader hears nobody: it completes; everything downstream of vessel_2's missing
+    # commands stalls and says so
+    done = {k for k in codes if k[0] == '/vessel_1'}
     assert all(codes[k] == 0 for k in done)
     assert all(c == EXIT_TIMEOUT for k, c in codes.items() if k not in done)
     sim2 = _node(nodes, 'vessel_2', 'vessel_sim')

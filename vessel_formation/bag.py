@@ -34,7 +34,17 @@ vessel order, then :data:`ROLES` order).
 Writers never overwrite an existing path unless asked (``force=True``). They write into a
 sibling directory ``<path>.partial-<pid>`` (the bag itself is ``<path>.partial-<pid>/<name>``,
 so the storage file is ``<name>.mcap``) and rename it to ``path`` only after a successful
-close; a failure leaves neither ``path`` nor the partial directory behind.
+close; a failure leaves neither ``path`` nor the partial directory behind. A writer that is
+killed leaves the partial directory: :func:`repair_bag` (``bag_repair``) turns it into a
+proper bag with every complete message.
+
+Every MCAP channel carries the metadata ``offered_qos_profiles`` and ``topic_type_hash`` (the
+RIHS01 type hash rosbag2's own MCAP reader looks for; rosbags alone writes only the first).
+
+Reading: rosbags' reader and deserializer are the reference. For the project's topics the
+reader takes a fast path with the same result: it locates the messages through the MCAP
+message indexes and decodes the fields it needs straight from the CDR bytes, vectorised; it
+declines, and rosbags does the work, whenever a file or message is not as expected.
 
 Yaw on reading: a quaternion only knows psi modulo 2 pi. :func:`read_run_bag` returns
 psi = 2 atan2(z, w) wrapped to [-pi, pi] and then unwrapped over time (``numpy.unwrap``): the
@@ -53,7 +63,7 @@ import os
 import re
 import shutil
 import struct
-from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from contextlib import suppress
 from dataclasses import dataclass, field
 from enum import Enum
@@ -84,8 +94,9 @@ from vessel_formation.errors import BagError, ConfigError, VesselFormationError
 
 __all__ = [
     'BAG_VERSION', 'ODOMETRY', 'ROLES', 'SCENARIO_KEY', 'SCENARIO_TOPIC', 'STRING',
-    'WORLD_FRAME', 'WRENCH_STAMPED', 'BagStreamWriter', 'QosPreset', 'RunBag', 'VesselTrack',
-    'base_frame', 'read_run_bag', 'topic', 'write_run_bag',
+    'WORLD_FRAME', 'WRENCH_STAMPED', 'BagStreamWriter', 'McapScan', 'QosPreset', 'RepairResult',
+    'RunBag', 'VesselTrack', 'base_frame', 'read_run_bag', 'repair_bag', 'scan_mcap', 'topic',
+    'unfinished_storage', 'write_run_bag',
 ]
 
 ROLES = ('odom', 'control_wrench', 'disturbance_true', 'disturbance_estimate')
@@ -370,7 +381,8 @@ def _check_target(path: Path, force: bool) -> None:
     if not (path.exists() or path.is_symlink()):
         return
     if not force:
-        raise BagError(f'{path}: exists already, not overwriting (pass force=True to replace)')
+        raise BagError(f'{path}: exists already, not overwriting (use --force, or '
+                       'force=True, to replace it)')
     if not _is_replaceable(path):
         raise BagError(f'{path}: exists and is not a bag directory (no metadata.yaml); '
                        'refusing to replace it even with force=True')
@@ -1122,19 +1134,22 @@ def _scan_records(scan: McapScan, view: memoryview, pos: int, end: int, *, base:
             scan.problems.append(f'{where}: incomplete {name} record at byte {base + pos} '
                                  f'({end - body} of {length} bytes)')
             return
-        if op == 0x05:
-            if length < 22:
-                scan.problems.append(f'{where}: malformed message record at byte '
-                                     f'{base + pos}; skipped')
-            else:
+        try:
+            if op == 0x05:
+                if length < 22:
+                    raise ValueError('shorter than a message header')
                 cid, _, log_time = struct.unpack_from('<HIQ', view, body)
                 scan.messages.append((cid, log_time, view[body + 22:nxt]))
-        elif op == 0x03:
-            s = McapSchema.read(_mcap_stream(view[body:nxt]))
-            scan.schemas[s.id] = (s.name, s.encoding, bytes(s.data).decode())
-        elif op == 0x04:
-            c = McapChannel.read(_mcap_stream(view[body:nxt]))
-            scan.channels[c.id] = (c.topic, c.schema_id, c.message_encoding, dict(c.metadata))
+            elif op == 0x03:
+                s = McapSchema.read(_mcap_stream(view[body:nxt]))
+                scan.schemas[s.id] = (s.name, s.encoding, bytes(s.data).decode())
+            elif op == 0x04:
+                c = McapChannel.read(_mcap_stream(view[body:nxt]))
+                scan.channels[c.id] = (c.topic, c.schema_id, c.message_encoding,
+                                       dict(c.metadata))
+        except Exception as err:  # noqa: BLE001 (a malformed record: report, skip it)
+            scan.problems.append(f'{where}: malformed {_OPCODES.get(op, "record")} record at '
+                                 f'byte {base + pos} ({type(err).__name__}: {err}); skipped')
         pos = nxt
 
 
@@ -1214,9 +1229,10 @@ def scan_mcap(path: str | os.PathLike[str]) -> McapScan:
         elif op in (0x03, 0x04, 0x05):
             _scan_records(scan, view, pos, nxt, base=0, where='data section')
         elif op == 0x0C:
-            meta = Metadata.read(_mcap_stream(view[pos + 9:nxt]))
-            if meta.name == 'rosbag2':
-                scan.rosbag2_metadata = meta.metadata.get('serialized_metadata')
+            with suppress(Exception):             # only a copy of metadata.yaml: optional
+                meta = Metadata.read(_mcap_stream(view[pos + 9:nxt]))
+                if meta.name == 'rosbag2':
+                    scan.rosbag2_metadata = meta.metadata.get('serialized_metadata')
         elif op == 0x0F:                          # data end: the summary repeats what we have
             scan.complete = True
             break
@@ -1224,8 +1240,6 @@ def scan_mcap(path: str | os.PathLike[str]) -> McapScan:
             scan.complete = True
             break
         pos = nxt
-    if scan.complete:
-        scan.problems.clear()
     return scan
 
 
@@ -1345,11 +1359,12 @@ def repair_bag(src: str | os.PathLike[str], out: str | os.PathLike[str] | None =
         with suppress(Exception):
             import yaml
 
-            loaded = yaml.safe_load(text)
-            if isinstance(loaded, dict) and isinstance(
-                    loaded.get('rosbag2_bagfile_information'), dict):
-                meta = loaded['rosbag2_bagfile_information']
-                break
+            loaded = yaml.safe_load(text)    # metadata.yaml, or the same without its key
+            if isinstance(loaded, dict):
+                info = loaded.get('rosbag2_bagfile_information', loaded)
+                if isinstance(info, dict) and 'topics_with_message_count' in info:
+                    meta = info
+                    break
     stored_hashes = {t['topic_metadata']['name']: t['topic_metadata'].get(
                      'type_description_hash') for t in meta.get('topics_with_message_count', [])
                      if isinstance(t, dict) and 'topic_metadata' in t}

@@ -195,9 +195,12 @@ class Engine:
         while not self.done and not self.missing():
             out.extend(self._step(self.k))
             self.k += 1
-            oldest = self.clock.stamp(max(0, self.k - 1))
-            for inbox in self.inboxes.values():
-                inbox.drop_before(oldest)
+            if not self.done:                 # forget what no later step can need
+                upcoming = self.needed(self.k)
+                if upcoming:
+                    oldest = min(stamp for _, stamp in upcoming)
+                    for inbox in self.inboxes.values():
+                        inbox.drop_before(oldest)
         return out
 
 
@@ -237,24 +240,32 @@ class SimEngine(Engine):
 
 
 class InjectorEngine(Engine):
-    """Disturbance injector: tau_d(t_k) for every sample of the run.
+    """Disturbance injector: tau_d(t_k) for every sample, a window of W samples ahead.
 
-    tau_d is a known function of time, so the injector needs no input: it publishes every
-    sample at once when the graph has connected (off the lock-step critical path, in one burst
-    that costs far less per message than one wake-up per step), and the simulator picks the
-    samples it needs by stamp. Memory: one WrenchStamped (84 bytes) per sample per subscriber.
+    tau_d is a known function of time, so the injector need not wait for the run: it
+    publishes samples 0 ... W at once and then sample k when the odometry of step k - W
+    arrives. Off the critical path of the lock-step loop (the simulator always finds its
+    samples waiting), so its node can take odometry in batches; and an interrupted run
+    holds at most W samples of tau_d beyond its last odometry.
     """
 
     role = 'disturbance_injector'
 
+    def __init__(self, scenario: Scenario, vessel: str, window: int = 0) -> None:
+        #: samples ahead of the odometry; default one second of samples (at least 10)
+        self.window = window or max(10, round(scenario.rate_hz))
+        super().__init__(scenario, vessel)
+
     def input_keys(self) -> list[Key]:
-        return []
+        return [Key(self.vessel, ODOM)]
 
     def output_key(self) -> Key:
         return Key(self.vessel, DISTURBANCE_TRUE)
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
-        return []
+        if k <= self.window:
+            return []
+        return [(Key(self.vessel, ODOM), self.clock.stamp(k - self.window))]
 
     def sample(self, stamp_ns: int) -> np.ndarray:
         return np.asarray(self.scenario.vessels[self.vessel].disturbance(stamp_to_s(stamp_ns)),

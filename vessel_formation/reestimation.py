@@ -303,28 +303,56 @@ def _minimal_yaml(run: RunBag, plans: Mapping[str, VesselPlan], lag: bool,
     return yaml.safe_dump(cfg, sort_keys=False)
 
 
-def reestimate_run(run: RunBag, plan: ReestimationPlan, *,
-                   progress: Progress | None = None) -> dict[str, VesselTrack]:
+def _track_job(model: VesselModel, track: VesselTrack, method: ObserverMethod, gains: Any,
+               lag: bool) -> np.ndarray:
+    return reestimate_track(model, track, method, gains, lag)
+
+
+def reestimate_run(run: RunBag, plan: ReestimationPlan, *, progress: Progress | None = None,
+                   jobs: int = 1) -> dict[str, VesselTrack]:
     """Output tracks: each vessel's odometry, control wrench and truth (where recorded, with
-    their own stamps) and the new estimates at the odometry stamps."""
+    their own stamps) and the new estimates at the odometry stamps.
+
+    ``jobs`` > 1 re-estimates that many vessels at once in worker processes (vessels are
+    independent; the numbers are the same bit for bit).
+    """
     total = sum(t.stamp_ns.size for t in run.tracks.values())
-    done = 0
+    estimates: dict[str, np.ndarray] = {}
+    if jobs > 1 and len(run.tracks) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        done = 0
+        context = multiprocessing.get_context('fork' if 'fork' in
+                                              multiprocessing.get_all_start_methods()
+                                              else 'spawn')
+        with ProcessPoolExecutor(max_workers=min(jobs, len(run.tracks)),
+                                 mp_context=context) as pool:
+            futures = {v: pool.submit(_track_job, plan.vessels[v].model, t,
+                                      plan.vessels[v].method, plan.vessels[v].gains,
+                                      plan.lag_compensation) for v, t in run.tracks.items()}
+            for vessel, future in futures.items():
+                estimates[vessel] = future.result()
+                done += run.tracks[vessel].stamp_ns.size
+                if progress is not None:
+                    progress(done, total)
+    else:
+        done = 0
+        for vessel, track in run.tracks.items():
+            p = plan.vessels[vessel]
+            step: Progress | None = None
+            if progress is not None:
+                def step(k: int, n: int, base: int = done) -> None:
+                    progress(base + k, total)
+            estimates[vessel] = reestimate_track(p.model, track, p.method, p.gains,
+                                                 plan.lag_compensation, progress=step)
+            done += track.stamp_ns.size
     out: dict[str, VesselTrack] = {}
     for vessel, track in run.tracks.items():
-        p = plan.vessels[vessel]
-        step: Progress | None = None
-        if progress is not None:
-            base = done
-
-            def step(k: int, n: int, base: int = base) -> None:
-                progress(base + k, total)
-        tau_hat = reestimate_track(p.model, track, p.method, p.gains, plan.lag_compensation,
-                                   progress=step)
-        done += track.stamp_ns.size
         role_stamps = {r: s for r, s in track.role_stamps.items()
                        if r in ('control_wrench', 'disturbance_true')}
         out[vessel] = VesselTrack(stamp_ns=track.stamp_ns, eta=track.eta, nu=track.nu,
-                                  tau=track.tau, tau_d=track.tau_d, tau_hat=tau_hat,
+                                  tau=track.tau, tau_d=track.tau_d, tau_hat=estimates[vessel],
                                   role_stamps=role_stamps)
     return out
 

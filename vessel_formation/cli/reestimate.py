@@ -64,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--no-lag-compensation', dest='lag_compensation', action='store_false',
                    default=None, help='publish raw interval estimates (default: the bag\'s '
                                       'setting, else on)')
+    p.add_argument('--jobs', type=int, default=1, metavar='N',
+                   help='re-estimate up to N vessels at once in worker processes (same '
+                        'numbers; default 1)')
     p.add_argument('--json', action='store_true',
                    help='print the metrics as one JSON object (the same as report --json)')
     p.add_argument('--force', action='store_true', help='replace an existing output bag')
@@ -151,6 +154,8 @@ def _main(argv: list[str]) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     params = parse_params(args.param, parser)
+    if args.jobs < 1:
+        raise ConfigError('--jobs', 'must be an integer >= 1', value=args.jobs)
     topics = parse_topics(args.topic)
     models = parse_models(args.model)
     src, out = Path(args.bag), Path(args.out)
@@ -167,7 +172,7 @@ def _main(argv: list[str]) -> int:
     samples = sum(t.stamp_ns.size for t in run.tracks.values())
     progress = Progress(f'reestimate {"/".join(methods)}',
                         quiet=args.quiet or samples < PROGRESS_MIN_SAMPLES)
-    tracks = reestimate_run(run, plan, progress=progress)
+    tracks = reestimate_run(run, plan, progress=progress, jobs=args.jobs)
     written = write_run_bag(out, tracks, scenario_yaml=plan.scenario_yaml, force=args.force)
     try:
         report = run_report(read_run_bag(written))

@@ -245,7 +245,7 @@ class BagPlayerNode(Node):
                 ahead = min(self._consumed.values()) + self.window
                 limit = self._items_through[min(ahead, len(self._items_through) - 1)]
             start, deadline = self.published, now + 0.02   # stay responsive: 20 ms at most
-            i = start
+            i, full = start, False
             while i < limit:
                 s, k = self._items[i]
                 stream = self.streams[s]
@@ -253,6 +253,7 @@ class BagPlayerNode(Node):
                     stream.publisher.publish(stream.encode(k))
                 except _rclpy.RCLError as err:   # still full after the blocking time: retry
                     self.get_logger().debug(f'{stream.topic}: {err}; retrying')
+                    full = True
                     break
                 i += 1
                 if not i % 64 and self._now() > deadline:
@@ -261,12 +262,12 @@ class BagPlayerNode(Node):
                 self.published = i
                 self._t_progress = self._now()
             if self.published < len(self._items):
-                if self.mode == 'realtime':
+                if self.mode == 'realtime' and not full:
                     wait = self._due[self.published] / self.rate_factor - (now - self._t_play)
                     return max(0.0, min(wait, 0.1))
-                if i < limit:
+                if i < limit and not full:
                     return 0.0
-                return self._stalled(now, 0.05 if self.paced else 0.001)
+                return self._stalled(self._now(), 0.05 if self.paced else 0.001)
             self._state = 'flushing'
             self._t_progress = now
         # flushing: stay until every subscriber has every message
@@ -365,6 +366,12 @@ def _plan_main(argv: list[str]) -> int:
 
 def main(args: Any = None) -> int:
     argv = sys.argv[1:] if args is None else list(args)
+    own = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
+    if '-h' in own or '--help' in own:
+        print(__doc__)
+        print('Run: ros2 run vessel_formation bag_player --ros-args -p bag:=BAG [-p NAME:=VALUE]'
+              ' (parameters above)')
+        return 0
     if '--plan-replay' in argv:
         from vessel_formation.cli.common import run_main
 

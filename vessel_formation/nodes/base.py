@@ -60,6 +60,8 @@ DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
 #: a longer burst (the injector's, on long runs) waits for acknowledgements every this many
 #: samples, so the writer never overwrites a sample a reader has not received
 PUBLISH_CHUNK = DATA_DEPTH
+#: acknowledgements arrive at the writer's heartbeat period (3 s by default): wait longer
+ACK_TIMEOUT_S = 10.0
 
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
@@ -152,10 +154,9 @@ class EngineNode(Node):
                                                 'connected after this long [s, wall time]')
         self.recording = bool(self._param('recording', False, 'a recorder subscribes to every '
                                           'topic: wait for it before the first step'))
-        batch_ms = self._param('batch_ms', 5.0, 'a node whose output no node of the loop waits '
-                               'for (a leaf: e.g. an observer without feed-forward) takes its '
-                               'inputs in batches this often [ms, wall]: fewer wake-ups; 0: '
-                               'off')
+        batch_ms = self._param('batch_ms', 5.0, 'a node off the critical path of the loop (an '
+                               'observer without feed-forward, the injector) takes its inputs '
+                               'in batches this often [ms, wall]: fewer wake-ups; 0: off')
         if not isinstance(batch_ms, (int, float)) or batch_ms < 0:
             raise StartupError(f'parameter batch_ms: must be a number >= 0 (got {batch_ms!r})')
         self.scenario = self.configure(self.scenario)
@@ -175,7 +176,8 @@ class EngineNode(Node):
         self.publisher = self.create_publisher(msg_type, out.topic, DATA_QOS)
         self._expected = expected_subscribers(self.scenario, out, recording=self.recording)
         leaf = expected_subscribers(self.scenario, out, recording=False) == 0
-        self.batch_s = batch_ms / 1000.0 if leaf else 0.0
+        ahead = getattr(self.engine, 'window', 0) > 0     # the injector runs a window ahead
+        self.batch_s = batch_ms / 1000.0 if (leaf or ahead) else 0.0
         self.inputs = []
         for key in self.engine.inboxes:
             msg_cls, decode = ((Odometry, decode_odometry) if key.role == ODOM
@@ -301,8 +303,9 @@ class EngineNode(Node):
             return
         for i, em in enumerate(emissions, 1):
             self.publish(em)
-            if i % PUBLISH_CHUNK == 0:        # a burst (the injector's): let readers keep up
-                self._wait_acked()
+            if i % PUBLISH_CHUNK == 0 and not self._wait_acked():   # a long burst
+                self._finish(EXIT_TIMEOUT, 'subscribers stopped acknowledging samples')
+                return
         if self.engine.k != self._k_seen:
             self._k_seen = self.engine.k
             self._t_progress = self._now()
@@ -314,11 +317,12 @@ class EngineNode(Node):
 
     def _wait_acked(self) -> bool:
         """Block until every subscriber acknowledged every sample (False after the timeout)."""
-        deadline = self._now() + self.input_timeout_s
+        timeout = max(self.input_timeout_s, ACK_TIMEOUT_S)
+        deadline = self._now() + timeout
         while not self.publisher.wait_for_all_acked(Duration(seconds=0.5)):
             if self._now() > deadline or not self.context.ok():
                 self.get_logger().error(f'{self.publisher.topic_name}: not every subscriber '
-                                        f'acknowledged within {self.input_timeout_s:g} s')
+                                        f'acknowledged within {timeout:g} s')
                 return False
         return True
 

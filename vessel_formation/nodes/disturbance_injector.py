@@ -1,6 +1,6 @@
 """``disturbance_injector``: publishes the vessel's true disturbance tau_d(t_k) on
-``/<v>/disturbance_true`` for every sample of the run, in one burst once the graph has
-connected (tau_d is a known function of time; the simulator picks samples by stamp)."""
+``/<v>/disturbance_true``, one second of samples ahead of the odometry on ``/<v>/odom`` it
+follows (tau_d is a known function of time; the simulator picks samples by stamp)."""
 from __future__ import annotations
 
 import sys

@@ -39,6 +39,11 @@ def scenario_keys(scenario: Any) -> list[Key]:
     return [e.output_key() for e in scenario_engines(scenario)]
 
 
+#: on SIGINT/SIGTERM, keep recording until nothing arrived for this long (at most DRAIN_MAX_S)
+DRAIN_QUIET_S = 0.3
+DRAIN_MAX_S = 3.0
+
+
 class RecorderNode(Node):
     """Subscribes to every scenario topic and streams the raw messages into one bag."""
 
@@ -97,10 +102,21 @@ class RecorderNode(Node):
         self._wall_last_ns: int | None = None       # kept in the bag for benchmarks
         self.create_timer(0.25, self._watchdog, clock=self.wall)
         self._next_check = 0.0
+        self._stopping: float | None = None
+
+    def request_stop(self) -> None:
+        """SIGINT/SIGTERM: keep taking what is already queued for a moment, then close."""
+        if self._stopping is None:
+            self._stopping = self._now()
 
     def poll(self) -> float:
         """Lean-loop hook: run the watchdog when due; seconds until the next check."""
         now = self._now()
+        if self._stopping is not None and self.exit_code is None:
+            quiet = now - max(self._stopping, self._t_last or 0.0)
+            if quiet > DRAIN_QUIET_S or now - self._stopping > DRAIN_MAX_S:
+                self.close(EXIT_INTERRUPTED, 'stopped')
+            return 0.02
         if now >= self._next_check:
             self._watchdog()
             self._next_check = now + (0.25 if self.barrier.announced else 0.01)
@@ -161,7 +177,7 @@ class RecorderNode(Node):
 
 
 def main(args: Any = None) -> int:
-    return run_node(lambda: RecorderNode(), args,
+    return run_node(lambda: RecorderNode(), args, drain_on_signal=True,
                     on_exit=lambda node: node.close(EXIT_INTERRUPTED, 'stopped'))
 
 

@@ -9,6 +9,7 @@ pytest integration tests do that), where rclpy timers call the same periodic che
 """
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -18,7 +19,7 @@ import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.signals import SignalHandlerGuardCondition, SignalHandlerOptions
 
 from vessel_formation.nodes.base import EXIT_BAD_PARAMETER, StartupError
 
@@ -97,13 +98,23 @@ def spin_until_finished(node: Any, executor: Any | None = None) -> None:
 
 
 def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None, *,
-             on_exit: Callable[[Any], None] | None = None) -> int:
-    """Create the node, drive it to completion with a :class:`LeanLoop`, return its status."""
-    rclpy.init(args=args)
+             on_exit: Callable[[Any], None] | None = None, drain_on_signal: bool = False) -> int:
+    """Create the node, drive it to completion with a :class:`LeanLoop`, return its status.
+
+    ``drain_on_signal``: SIGINT/SIGTERM call ``node.request_stop()`` instead of shutting the
+    context down at once, so the node can still take what is queued (the recorder does).
+    """
+    if drain_on_signal:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    else:
+        rclpy.init(args=args)
     node = None
     loop = None
     try:
         node = factory()
+        if drain_on_signal:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: node.request_stop())
         loop = LeanLoop(node)
         loop.run()
         return int(node.exit_code)
