@@ -48,8 +48,9 @@ def paper_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # ------------------------------------------------------------------ the mean applied wrench
 
 def brute_mean(cs: np.ndarray, tau: np.ndarray, t0: int, t1: int) -> np.ndarray:
-    """Mean over (t0, t1] by summing the held command nanosecond by nanosecond."""
-    t = np.arange(t0 + 1, t1 + 1)
+    """Mean over (t0, t1] from the held command at every nanosecond's midpoint (exact for
+    integer breakpoints)."""
+    t = np.arange(t0, t1) + 0.5
     j = np.searchsorted(cs, t, side='right') - 1
     return tau[j].mean(axis=0)
 
@@ -189,6 +190,21 @@ def test_cli_with_the_recorded_observer_reproduces_the_bag(paper_bag: Path, tmp_
     for v in VESSELS:
         np.testing.assert_array_equal(new.tracks[v].tau_hat, src.tracks[v].tau_hat)
     assert yaml.safe_load(new.scenario_yaml) == yaml.safe_load(src.scenario_yaml)
+
+
+def test_parallel_vessels_give_the_same_numbers(paper_bag: Path, tmp_path: Path,
+                                                capsys) -> None:
+    out = tmp_path / 'jobs'
+    assert run_cli([str(paper_bag), '--observer', 'ftdo', '--jobs', '2', '--out', str(out),
+                    '--quiet'], capsys)[0] == 0
+    run = read_run_bag(paper_bag)
+    plan = plan_reestimation(run, method='ftdo')
+    for v, track in read_run_bag(out).tracks.items():
+        p = plan.vessels[v]
+        np.testing.assert_array_equal(
+            track.tau_hat, reestimate_track(p.model, run.tracks[v], p.method, p.gains))
+    assert run_cli([str(paper_bag), '--jobs', '0', '--out', str(tmp_path / 'x')],
+                   capsys)[0] == 2
 
 
 def test_force_replaces_and_the_input_is_never_the_output(paper_bag: Path, tmp_path: Path,
@@ -342,48 +358,54 @@ def _corrupt(tmp_path: Path, paper_bag: Path) -> Path:
     return dst
 
 
+def _foreign(name: str, **kwargs: object):
+    return lambda tmp, paper: foreign_bag(tmp / name, **kwargs)[0]
+
+
+#: case -> (make the input, text the error must contain, is it a foreign bag)
 BAD_INPUTS = {
-    'missing path': (lambda tmp, paper: tmp / 'nope', 'no such bag directory'),
+    'missing path': (lambda tmp, paper: tmp / 'nope', 'no such bag directory', False),
     'not a bag (empty dir)': (lambda tmp, paper: (tmp / 'empty').mkdir() or tmp / 'empty',
-                              'no metadata.yaml'),
+                              'no metadata.yaml', False),
     'not a bag (a file)': (lambda tmp, paper: next(paper.glob('*.mcap')),
-                           'not a bag directory'),
-    'truncated mcap': (_truncated, 'bag_repair'),
-    'corrupt mcap': (_corrupt, 'cannot read bag'),
-    'wrong topic type': (lambda tmp, paper: foreign_bag(
-        tmp / 'wrongtype', odom_type='geometry_msgs/msg/WrenchStamped')[0],
-        '/boat/odometry/filtered has type geometry_msgs/msg/WrenchStamped, expected '
-        'nav_msgs/msg/Odometry'),
-    'non-monotonic stamps': (lambda tmp, paper: foreign_bag(tmp / 'back', backwards_at=50)[0],
-                             '/boat/odometry/filtered: header stamps not strictly increasing'),
-    'non-finite value': (lambda tmp, paper: foreign_bag(tmp / 'nan', nan_at=30)[0],
-                         'topic /boat/odometry/filtered: message 30'),
+                           'not a bag directory', False),
+    'truncated mcap': (_truncated, 'bag_repair', False),
+    'corrupt mcap': (_corrupt, 'cannot read bag', False),
+    'wrong topic type': (_foreign('wrongtype', odom_type='geometry_msgs/msg/WrenchStamped'),
+                         '/boat/odometry/filtered has type geometry_msgs/msg/WrenchStamped, '
+                         'expected nav_msgs/msg/Odometry', True),
+    'non-monotonic stamps': (_foreign('back', backwards_at=50),
+                             '/boat/odometry/filtered: header stamps not strictly increasing',
+                             True),
+    'non-finite value': (_foreign('nan', nan_at=30),
+                         'topic /boat/odometry/filtered: message 30', True),
 }
+
+
+def _fingerprint(src: Path) -> object:
+    if src.is_dir():
+        return tree_hash(src)
+    return hashlib.sha256(src.read_bytes()).hexdigest() if src.exists() else None
 
 
 @pytest.mark.parametrize('case', list(BAD_INPUTS))
 def test_bad_input_exits_2_names_the_problem_and_writes_nothing(
         case: str, paper_bag: Path, tmp_path: Path, capsys) -> None:
-    make, needle = BAD_INPUTS[case]
+    make, needle, foreign = BAD_INPUTS[case]
     work = tmp_path / 'in'
     work.mkdir()
     src = make(work, paper_bag)
-    before = tree_hash(src) if src.is_dir() else (
-        hashlib.sha256(src.read_bytes()).hexdigest() if src.exists() else None)
+    before = _fingerprint(src)
     outdir = tmp_path / 'outdir'
     outdir.mkdir()
     args = [str(src), '--out', str(outdir / 'new'), '--quiet']
-    if 'boat' in str(src) or case in ('wrong topic type', 'non-monotonic stamps',
-                                      'non-finite value'):
+    if foreign:
         args += [*MAP, '--model', 'boat=paper_follower', '--observer', 'tsmo']
     code, _, err = run_cli(args, capsys)
     assert code == 2, err
-    assert needle in err, err
-    assert str(src) in err or case == 'missing path' and str(src) in err
+    assert needle in err and str(src) in err, err
     assert list(outdir.iterdir()) == []          # no output, no partial directory
-    after = tree_hash(src) if src.is_dir() else (
-        hashlib.sha256(src.read_bytes()).hexdigest() if src.exists() else None)
-    assert after == before
+    assert _fingerprint(src) == before           # the input is untouched
 
 
 def test_vessel_without_odometry_or_wrench(tmp_path: Path, capsys) -> None:
@@ -411,3 +433,46 @@ def test_plan_names_the_vessel_without_a_model(tmp_path: Path) -> None:
         plan_reestimation(run, method='tsmo')
     with pytest.raises(ConfigError, match='--observer'):
         plan_reestimation(run, models={'boat': preset('paper_follower')})
+
+
+# ------------------------------------------------------------------ the reference bags
+
+def readme_commands() -> list[list[str]]:
+    """The `simulate` commands of bags/README.md's "Regenerate" block, as argument lists."""
+    text = (ROOT / 'bags' / 'README.md').read_text()
+    block = text.split('## Regenerate', 1)[1].split('```bash', 1)[1].split('```', 1)[0]
+    prefix = 'ros2 run vessel_formation simulate '
+    return [line[len(prefix):].split() for line in block.splitlines()
+            if line.startswith(prefix)]
+
+
+def test_reference_bags_match_the_current_code(tmp_path: Path) -> None:
+    commands = readme_commands()
+    assert len(commands) == 2
+    total = 0
+    for args in commands:
+        out = Path(args[args.index('--out') + 1])
+        ref = ROOT / out
+        assert ref.is_dir(), f'{ref} is listed in bags/README.md but missing'
+        size = sum(p.stat().st_size for p in ref.iterdir())
+        assert size <= 10 * 2**20
+        total += size
+        fresh = tmp_path / out.name
+        args = [str(ROOT / a) if a.startswith('config/') else a for a in args]
+        args[args.index('--out') + 1] = str(fresh)
+        assert simulate.main([*args, '--quiet']) == 0
+        want, got = read_run_bag(fresh), read_run_bag(ref)
+        assert got.scenario_yaml == want.scenario_yaml
+        assert set(got.tracks) == set(want.tracks) == set(VESSELS)
+        for v in VESSELS:
+            for attr in ('stamp_ns', 'eta', 'nu', 'tau', 'tau_d', 'tau_hat'):
+                np.testing.assert_array_equal(getattr(got.tracks[v], attr),
+                                              getattr(want.tracks[v], attr), err_msg=attr)
+            assert got.tracks[v].role_stamps == {}
+        # and the re-estimator reproduces each reference bag exactly
+        plan = plan_reestimation(got)
+        p = plan.vessels['vessel_1']
+        np.testing.assert_array_equal(
+            reestimate_track(p.model, got.tracks['vessel_1'], p.method, p.gains,
+                             plan.lag_compensation), got.tracks['vessel_1'].tau_hat)
+    assert total <= 8 * 2**20                     # the committed total stays small

@@ -116,9 +116,19 @@ class Inbox:
         return self._items[stamp_ns]
 
     def drop_before(self, stamp_ns: int) -> None:
-        """Forget samples older than ``stamp_ns`` (consumed steps)."""
-        for s in [s for s in self._items if s < stamp_ns]:
+        """Forget samples older than ``stamp_ns`` (consumed steps), except the newest of them
+        (the value a zero-order hold still needs in real-time mode)."""
+        old = sorted(s for s in self._items if s < stamp_ns)
+        for s in old[:-1]:
             del self._items[s]
+
+    def latest(self, stamp_ns: int) -> Any:
+        """The newest sample stamped at or before ``stamp_ns`` (zero-order hold), or None."""
+        best = None
+        for s in self._items:
+            if s <= stamp_ns and (best is None or s > best):
+                best = s
+        return None if best is None else self._items[best]
 
 
 @dataclass
@@ -141,14 +151,20 @@ class Engine:
 
     role: str
 
-    def __init__(self, scenario: Scenario, vessel: str) -> None:
+    def __init__(self, scenario: Scenario, vessel: str, *, realtime: bool = False) -> None:
         if vessel not in scenario.vessels:
             raise KeyError(f'vessel {vessel!r} is not in the scenario {list(scenario.vessels)}')
         self.scenario = scenario
         self.vessel = vessel
+        #: real-time mode: never wait for inputs other than the trigger; hold the latest ones
+        self.realtime = realtime
         self.clock = Clock.of(scenario)
         self.k = 0                                    # index of the next step to produce
         self.inboxes: dict[Key, Inbox] = {key: Inbox(key) for key in self.input_keys()}
+
+    def trigger(self) -> Key | None:
+        """Real-time mode: the input whose arrival runs a step (None: the wall clock)."""
+        return Key(self.vessel, ODOM)
 
     # --- to be provided by each role
     def input_keys(self) -> list[Key]:
@@ -182,6 +198,8 @@ class Engine:
         reason = inbox.put(int(stamp_ns), value)
         if reason is not None:
             return [], reason
+        if self.realtime and key == self.trigger() and stamp_ns > self.clock.stamp(self.k):
+            self.k = min(int(stamp_ns) // self.clock.period_ns, self.clock.n_steps)  # a gap
         return self._advance(), None
 
     def missing(self) -> list[tuple[Key, int]]:
@@ -210,16 +228,19 @@ class SimEngine(Engine):
 
     role = 'vessel_sim'
 
-    def __init__(self, scenario: Scenario, vessel: str) -> None:
+    def __init__(self, scenario: Scenario, vessel: str, *, realtime: bool = False) -> None:
         spec = scenario.vessels[vessel]
         self.sim = VesselSimulator(spec.model, spec.eta0, spec.nu0, scenario.substeps)
-        super().__init__(scenario, vessel)
+        super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
         return [Key(self.vessel, CONTROL_WRENCH), Key(self.vessel, DISTURBANCE_TRUE)]
 
     def output_key(self) -> Key:
         return Key(self.vessel, ODOM)
+
+    def trigger(self) -> Key | None:
+        return None                            # real time: the wall clock steps the vessel
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
         if k == 0:
@@ -228,13 +249,36 @@ class SimEngine(Engine):
         return [(Key(self.vessel, CONTROL_WRENCH), s0), (Key(self.vessel, DISTURBANCE_TRUE), s0),
                 (Key(self.vessel, DISTURBANCE_TRUE), s1)]
 
+    def _advance(self) -> list[Emission]:
+        if self.realtime and self.k > 0:
+            return []                          # stepped by tick()
+        return super()._advance()
+
+    def tick(self) -> list[Emission]:
+        """Real-time mode: one step with the latest command and disturbance held."""
+        if self.done:
+            return []
+        out = self._step(self.k)
+        self.k += 1
+        return out
+
     def _step(self, k: int) -> list[Emission]:
         if k > 0:
             s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
             dist = self.inboxes[Key(self.vessel, DISTURBANCE_TRUE)]
-            tau = self.inboxes[Key(self.vessel, CONTROL_WRENCH)].get(s0)
+            ctrl = self.inboxes[Key(self.vessel, CONTROL_WRENCH)]
+            if self.realtime:                  # zero-order hold of whatever has arrived
+                tau = ctrl.latest(s0)
+                d0 = dist.latest(s0)
+                tau = np.zeros(3) if tau is None else tau
+                d0 = np.zeros(3) if d0 is None else d0
+                d1 = dist.get(s1) if dist.has(s1) else d0
+                for inbox in (ctrl, dist):
+                    inbox.drop_before(s0)
+            else:
+                tau, d0, d1 = ctrl.get(s0), dist.get(s0), dist.get(s1)
             t0 = stamp_to_s(s0)
-            self.sim.advance(t0, stamp_to_s(s1) - t0, tau, dist.get(s0), dist.get(s1))
+            self.sim.advance(t0, stamp_to_s(s1) - t0, tau, d0, d1)
         return [Emission(self.output_key(), self.clock.stamp(k),
                          (self.sim.eta.copy(), self.sim.nu.copy()))]
 
@@ -251,13 +295,17 @@ class InjectorEngine(Engine):
 
     role = 'disturbance_injector'
 
-    def __init__(self, scenario: Scenario, vessel: str, window: int = 0) -> None:
+    def __init__(self, scenario: Scenario, vessel: str, *, realtime: bool = False,
+                 window: int = 0) -> None:
         #: samples ahead of the odometry; default one second of samples (at least 10)
         self.window = window or max(10, round(scenario.rate_hz))
-        super().__init__(scenario, vessel)
+        super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
         return [Key(self.vessel, ODOM)]
+
+    def trigger(self) -> Key | None:
+        return None                            # it runs ahead: odometry gaps change nothing
 
     def output_key(self) -> Key:
         return Key(self.vessel, DISTURBANCE_TRUE)
@@ -282,11 +330,11 @@ class ObserverEngine(Engine):
 
     role = 'observer'
 
-    def __init__(self, scenario: Scenario, vessel: str) -> None:
+    def __init__(self, scenario: Scenario, vessel: str, *, realtime: bool = False) -> None:
         spec = scenario.vessels[vessel]
         self.observer = make_observer(spec.observer, spec.model, spec.gains,
                                       lag_compensation=scenario.lag_compensation)
-        super().__init__(scenario, vessel)
+        super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
         return [Key(self.vessel, ODOM), Key(self.vessel, CONTROL_WRENCH)]
@@ -296,15 +344,21 @@ class ObserverEngine(Engine):
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
         need = [(Key(self.vessel, ODOM), self.clock.stamp(k))]
-        if k > 0:
+        if k > 0 and not self.realtime:
             need.append((Key(self.vessel, CONTROL_WRENCH), self.clock.stamp(k - 1)))
         return need
 
     def _step(self, k: int) -> list[Emission]:
         s = self.clock.stamp(k)
         _, nu = self.inboxes[Key(self.vessel, ODOM)].get(s)
-        tau = (self.inboxes[Key(self.vessel, CONTROL_WRENCH)].get(self.clock.stamp(k - 1))
-               if k > 0 else np.zeros(3))
+        ctrl = self.inboxes[Key(self.vessel, CONTROL_WRENCH)]
+        if k == 0:
+            tau = np.zeros(3)
+        elif self.realtime:                    # the command in force: zero-order hold
+            held = ctrl.latest(self.clock.stamp(k - 1))
+            tau = np.zeros(3) if held is None else held
+        else:
+            tau = ctrl.get(self.clock.stamp(k - 1))
         return [Emission(self.output_key(), s, self.observer.update(stamp_to_s(s), nu, tau))]
 
 
@@ -314,11 +368,11 @@ class ControllerEngine(Engine):
 
     role = 'formation_controller'
 
-    def __init__(self, scenario: Scenario, vessel: str) -> None:
+    def __init__(self, scenario: Scenario, vessel: str, *, realtime: bool = False) -> None:
         self.controller = FormationController(vessel, scenario.graph, scenario.offsets,
                                               scenario.controller, scenario.reference)
         self.feedforward = scenario.controller.feedforward
-        super().__init__(scenario, vessel)
+        super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
         keys = [Key(self.vessel, ODOM)]
@@ -332,11 +386,24 @@ class ControllerEngine(Engine):
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
         s = self.clock.stamp(k)
+        if self.realtime:
+            return [(Key(self.vessel, ODOM), s)]
         return [(key, s) for key in self.inboxes]
 
     def _step(self, k: int) -> list[Emission]:
         s = self.clock.stamp(k)
         eta, nu = self.inboxes[Key(self.vessel, ODOM)].get(s)
+        if self.realtime:                      # latest neighbour data held; wait for a first
+            neighbours = {j: self.inboxes[Key(j, ODOM)].latest(s)
+                          for j in self.controller.neighbour_weights}
+            est = (self.inboxes[Key(self.vessel, DISTURBANCE_ESTIMATE)].latest(s)
+                   if self.feedforward else None)
+            if any(v is None for v in neighbours.values()):
+                return []
+            for j in self.controller.neighbour_weights:
+                self.inboxes[Key(j, ODOM)].drop_before(s)
+            return [Emission(self.output_key(), s,
+                             self.controller.update(stamp_to_s(s), eta, nu, neighbours, est))]
         neighbours = {j: self.inboxes[Key(j, ODOM)].get(s)
                       for j in self.controller.neighbour_weights}
         est = (self.inboxes[Key(self.vessel, DISTURBANCE_ESTIMATE)].get(s)

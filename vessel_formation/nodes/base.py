@@ -160,8 +160,11 @@ class EngineNode(Node):
         if not isinstance(batch_ms, (int, float)) or batch_ms < 0:
             raise StartupError(f'parameter batch_ms: must be a number >= 0 (got {batch_ms!r})')
         self.scenario = self.configure(self.scenario)
+        self.rate_factor = self._positive('rate_factor', 1.0, 'realtime mode: simulated seconds '
+                                          'per wall second')
         try:
-            self.engine = self.ENGINE(self.scenario, self.vessel)
+            self.engine = self.ENGINE(self.scenario, self.vessel,
+                                      realtime=self.mode == 'realtime')
         except (ConfigError, KeyError, ValueError) as err:
             raise StartupError(str(err)) from err
         self.exit_code: int | None = None
@@ -196,6 +199,10 @@ class EngineNode(Node):
         # periodic checks: rclpy timers under an executor, poll() under the lean loop
         self._periodic = [[0.01, 0.0, self._startup_check], [0.25, 0.0, self._watchdog],
                           [1.0, 0.0, self._publish_diagnostics]]
+        if self.mode == 'realtime' and hasattr(self.engine, 'tick'):
+            pace = self.scenario.period_ns / 1e9 / self.rate_factor
+            self._periodic.append([pace, 0.0, self._tick])
+            self.create_timer(pace, self._tick, clock=self.wall)
         self._startup_timer = self.create_timer(0.01, self._startup_check, clock=self.wall)
         self.create_timer(0.25, self._watchdog, clock=self.wall)
         self.create_timer(1.0, self._publish_diagnostics, clock=self.wall)
@@ -360,6 +367,11 @@ class EngineNode(Node):
         self._t_progress = self._now()
         pending, self._pending = self._pending, []
         self._emit(self.engine.start() + pending)
+
+    def _tick(self) -> None:
+        """Real-time mode: the simulator's wall-clock step."""
+        if self._ready and self.exit_code is None:
+            self._emit(self.engine.tick())
 
     def _watchdog(self) -> None:
         if not self._ready or self.exit_code is not None:

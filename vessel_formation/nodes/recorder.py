@@ -61,6 +61,9 @@ class RecorderNode(Node):
         rate = param('rate_hz', 0.0, 'sample rate [Hz]; 0: the scenario\'s')
         self.batch_s = float(param('batch_ms', 5.0, 'take messages in batches this often '
                                    '[ms, wall]: fewer wake-ups; 0: off')) / 1000.0
+        self.realtime = param('mode', 'lockstep', 'lockstep: close once every topic has all '
+                              'its samples; realtime: once every odometry topic reached the '
+                              'end of the run and a moment of quiet followed') == 'realtime'
         self.input_timeout_s = float(param('input_timeout_s', 10.0, 'close the bag and exit 3 '
                                            'after this long [s, wall] without a message'))
         self.startup_timeout_s = float(param('startup_timeout_s', 30.0, 'exit 3 if no '
@@ -75,11 +78,14 @@ class RecorderNode(Node):
         except ConfigError as err:
             raise StartupError(f'parameter scenario_file: {err}') from err
         self.expected = scenario.n_steps + 1
+        self.final_stamp = scenario.n_steps * scenario.period_ns
+        self._odom_at_end: set[str] = set()
         try:
             self.writer: BagStreamWriter | None = BagStreamWriter(out, force=force)
         except VesselFormationError as err:
             raise StartupError(f'parameter out: {err}') from err
         self.counts: dict[str, int] = {}
+        self.n_vessels = len(scenario.vessels)
         for key in scenario_keys(scenario):
             msg_type, type_name = ((Odometry, ODOMETRY) if key.role == ODOM
                                    else (WrenchStamped, WRENCH_STAMPED))
@@ -103,11 +109,14 @@ class RecorderNode(Node):
         self.create_timer(0.25, self._watchdog, clock=self.wall)
         self._next_check = 0.0
         self._stopping: float | None = None
+        self._stop_code = EXIT_INTERRUPTED
 
-    def request_stop(self) -> None:
-        """SIGINT/SIGTERM: keep taking what is already queued for a moment, then close."""
+    def request_stop(self, completed: bool = False) -> None:
+        """SIGINT/SIGTERM (or the end of a real-time run): keep taking what is already queued
+        for a moment, then close."""
         if self._stopping is None:
             self._stopping = self._now()
+            self._stop_code = EXIT_OK if completed else EXIT_INTERRUPTED
 
     def poll(self) -> float:
         """Lean-loop hook: run the watchdog when due; seconds until the next check."""
@@ -115,7 +124,8 @@ class RecorderNode(Node):
         if self._stopping is not None and self.exit_code is None:
             quiet = now - max(self._stopping, self._t_last or 0.0)
             if quiet > DRAIN_QUIET_S or now - self._stopping > DRAIN_MAX_S:
-                self.close(EXIT_INTERRUPTED, 'stopped')
+                self.close(self._stop_code, 'run complete' if self._stop_code == EXIT_OK
+                           else 'stopped')
             return 0.02
         if now >= self._next_check:
             self._watchdog()
@@ -129,8 +139,13 @@ class RecorderNode(Node):
         def on_message(data: bytes) -> None:
             if self.writer is None:
                 return
-            self.writer.write(topic, stamp_ns(data), data)
+            stamp = stamp_ns(data)
+            self.writer.write(topic, stamp, data)
             self.counts[topic] += 1
+            if self.realtime and topic.endswith('/odom') and stamp >= self.final_stamp:
+                self._odom_at_end.add(topic)
+                if len(self._odom_at_end) == self.n_vessels:
+                    self.request_stop(completed=True)
             self._t_last = self._now()
             self._wall_last_ns = time.time_ns()
             if self._wall_first_ns is None:

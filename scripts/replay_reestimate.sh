@@ -1,0 +1,138 @@
+#!/usr/bin/env bash
+# Re-estimate a recorded run through live nodes, one `ros2 run` process each:
+#
+#   scripts/replay_reestimate.sh BAG OBSERVER --out BAG2 [--param NAME=VALUE ...] [--force]
+#                                [--no-lag-compensation] [--mode lockstep|realtime]
+#                                [--rate-factor F] [--timeout S]
+#
+# Starts bag_player (publishes the bag's /<v>/odom, /<v>/control_wrench, /<v>/disturbance_true
+# with their stamps), one `observer` per vessel (method OBSERVER, gains as `reestimate` picks
+# them, --param overrides) and the recorder, which writes BAG2: the replayed topics and the new
+# /<v>/disturbance_estimate. The bag must record its scenario, with every topic on the
+# scenario's sample grid (bags of `simulate` or `run_formation.sh --out`); for other bags use
+# `ros2 run vessel_formation reestimate`. Stops every node on Ctrl-C/SIGTERM; exits non-zero if
+# any node failed (2: bad input, nothing started).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
+
+usage() { sed -n '2,14p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+die() { echo "replay_reestimate: $*" >&2; exit 2; }
+
+bag="" observer="" out="" force=false mode=lockstep rate_factor=1.0 timeout=10 lag=""
+params=()
+while (($#)); do
+  case $1 in
+    -h|--help) usage; exit 0 ;;
+    --out) out=${2:?--out needs a value}; shift 2 ;;
+    --param) params+=("${2:?--param needs NAME=VALUE}"); shift 2 ;;
+    --force) force=true; shift ;;
+    --no-lag-compensation) lag=--no-lag-compensation; shift ;;
+    --mode) mode=${2:?--mode needs a value}; shift 2 ;;
+    --rate-factor) rate_factor=${2:?--rate-factor needs a value}; shift 2 ;;
+    --timeout) timeout=${2:?--timeout needs a value}; shift 2 ;;
+    -*) die "unknown option $1 (see --help)" ;;
+    *) if [[ -z $bag ]]; then bag=$1; elif [[ -z $observer ]]; then observer=$1
+       else die "unexpected argument $1 (see --help)"; fi; shift ;;
+  esac
+done
+[[ -n $bag && -n $observer && -n $out ]] || { usage >&2; exit 2; }
+as_float() {   # ROS parameters are typed: `-p x:=10` is an integer, the nodes declare doubles
+  [[ $1 =~ ^[0-9]+([.][0-9]*)?([eE][-+]?[0-9]+)?$ ]] || die "$2: not a number (got $1)"
+  if [[ $1 == *[.eE]* ]]; then echo "$1"; else echo "$1.0"; fi
+}
+timeout=$(as_float "$timeout" --timeout)
+rate_factor=$(as_float "$rate_factor" --rate-factor)
+[[ -d $bag ]] || die "$bag: no such bag directory"
+[[ $mode == lockstep || $mode == realtime ]] || die "--mode: lockstep or realtime (got $mode)"
+if [[ -e $out && $force != true ]]; then
+  die "$out: exists already (use --force to replace it)"
+fi
+bag_abs="$(cd "$bag" && pwd -P)"
+out_dir="$(cd "$(dirname "$out")" 2>/dev/null && pwd -P)" || die "$out: parent directory missing"
+out_abs="$out_dir/$(basename "$out")"
+case $out_abs/ in "$bag_abs"/*) die "$out: is or lies inside the input bag $bag" ;; esac
+case $bag_abs/ in "$out_abs"/*) die "$out: contains the input bag $bag" ;; esac
+
+if [[ -z ${VESSEL_FORMATION_ROOT:-} ]]; then
+  [[ -f $ROOT/install/setup.bash ]] || bash "$ROOT/scripts/setup.sh"
+  # shellcheck source=scripts/env.sh
+  source "$ROOT/scripts/env.sh"
+fi
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"   # a run of its own by default
+export PYTHONUNBUFFERED=1
+
+work="$(mktemp -d "${TMPDIR:-/tmp}/replay_reestimate.XXXXXX")"
+scenario="$work/scenario.yaml"
+plan_args=(--plan-replay "$bag" --scenario-out "$scenario" --observer "$observer")
+for p in "${params[@]}"; do plan_args+=(--param "$p"); done
+[[ -n $lag ]] && plan_args+=("$lag")
+if ! vessels="$(ros2 run vessel_formation bag_player "${plan_args[@]}")"; then
+  rm -rf "$work"; exit 2
+fi
+mapfile -t vessel_list <<<"$vessels"
+ready=$(( ${#vessel_list[@]} + 2 ))           # the observers, the player and the recorder
+
+pids=()
+names=()
+stop_all() {   # TERM every node (and the node under each `ros2 run`), then wait; KILL leftovers
+  local pid
+  for pid in "${pids[@]}"; do
+    pkill -TERM -P "$pid" 2>/dev/null || true
+    kill -TERM "$pid" 2>/dev/null || true
+  done
+  for _ in $(seq 50); do
+    local alive=0
+    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
+    ((alive)) || break
+    sleep 0.1
+  done
+  for pid in "${pids[@]}"; do
+    pkill -KILL -P "$pid" 2>/dev/null || true
+    kill -KILL "$pid" 2>/dev/null || true
+  done
+  wait 2>/dev/null || true
+}
+on_signal() { echo "replay_reestimate: stopping every node ($1)" >&2; stop_all; rm -rf "$work"; exit "$2"; }
+trap 'on_signal SIGINT 130' INT
+trap 'on_signal SIGTERM 143' TERM
+
+start() {   # start NAME COMMAND... in the background
+  names+=("$1"); shift
+  "$@" &
+  pids+=("$!")
+}
+rec_args=(-p "scenario_file:=$scenario" -p "out:=$out" -p "input_timeout_s:=$timeout")
+[[ $force == true ]] && rec_args+=(-p force:=true)
+start recorder ros2 run vessel_formation recorder --ros-args -r __node:=recorder "${rec_args[@]}"
+for v in "${vessel_list[@]}"; do
+  # feedforward:=false: no controller runs in a replay (the recorded commands already hold it)
+  start "/$v/observer" ros2 run vessel_formation observer --ros-args -r "__ns:=/$v" \
+    -p "scenario_file:=$scenario" -p "method:=$observer" -p recording:=true \
+    -p feedforward:=false -p "ready_nodes:=$ready" -p "input_timeout_s:=$timeout"
+done
+start bag_player ros2 run vessel_formation bag_player --ros-args -r __node:=bag_player \
+  -p "bag:=$bag_abs" -p wait_for_subscribers:=1 -p recording:=true -p "ready_nodes:=$ready" \
+  -p pace_on_estimates:=true -p "mode:=$mode" -p "rate_factor:=$rate_factor"
+
+failed=0
+live=("${pids[@]}")
+while ((${#live[@]} > 0)); do
+  rc=0
+  wait -n -p done_pid "${live[@]}" || rc=$?
+  keep=()
+  for pid in "${live[@]}"; do [[ $pid == "${done_pid:-}" ]] || keep+=("$pid"); done
+  live=("${keep[@]}")
+  if ((rc != 0)); then
+    for i in "${!pids[@]}"; do
+      [[ ${pids[$i]} == "${done_pid:-}" ]] && echo "replay_reestimate: ${names[$i]} failed (exit $rc)" >&2
+    done
+    failed=$rc
+    stop_all
+    break
+  fi
+done
+rm -rf "$work"
+if ((failed != 0)); then exit 1; fi
+echo "replay_reestimate: recorded $out" >&2
+exit 0
