@@ -1,6 +1,7 @@
 """Launch-free integration tests: the node classes spun inside pytest on a private domain."""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -68,7 +69,9 @@ def make_nodes(ctx: Any, scenario_file: Path, **params: Any) -> list[Any]:
     scenario = load_scenario(scenario_file)
     overrides = [Parameter('scenario_file', value=str(scenario_file))]
     overrides += [Parameter(k, value=v) for k, v in params.items()]
-    return [cls(context=ctx, namespace=f'/{v}', parameter_overrides=overrides)
+    clock = [Parameter('publish_clock', value=True)]    # the leader's simulator, as run_plan
+    return [cls(context=ctx, namespace=f'/{v}', parameter_overrides=overrides + (
+                clock if cls is VesselSimNode and v == scenario.graph.leader else []))
             for v in scenario.vessels for cls in NODE_CLASSES.values()]
 
 
@@ -242,3 +245,36 @@ def test_parameters_are_declared_with_descriptions(ros_context) -> None:
         assert node.get_parameter('ke2').value == 100.25
     finally:
         node.destroy_node()
+
+
+def test_realtime_mode_paces_on_the_wall_clock_and_publishes_clock(graph, ros_context) -> None:
+    nodes, col, ex = graph(duration_s=1.0, mode='realtime', rate_factor=4.0)
+    sim_time = rclpy.create_node('sim_time_user', context=ros_context,
+                                 parameter_overrides=[Parameter('use_sim_time', value=True)])
+    ex.add_node(sim_time)
+    seen: list[int] = []
+
+    def sample_clock() -> None:
+        now = sim_time.get_clock().now().nanoseconds
+        if now:
+            seen.append(now)
+    tick = sim_time.create_timer(0.02, sample_clock,
+                                 clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType
+                                                         .STEADY_TIME))
+    t0 = time.monotonic()
+    assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
+    wall = time.monotonic() - t0
+    assert [n.exit_code for n in nodes] == [0] * len(nodes)
+    # 1 s simulated at 4x: at least 0.25 s of wall time once running (start-up comes on top)
+    assert wall >= 0.25
+    # a use_sim_time consumer follows /clock, which only the leader's simulator publishes
+    assert seen and max(seen) >= 0.9e9 and seen == sorted(seen)
+    pubs = nodes[0].get_publishers_info_by_topic('/clock')
+    assert [(p.node_namespace, p.node_name) for p in pubs] == [('/vessel_1', 'vessel_sim')]
+    spin_until(ex, lambda: len(col.got[('vessel_2', ODOM)]) == 101, 5.0)
+    assert len(col.got[('vessel_2', ODOM)]) == 101
+    est = np.array(col.series('vessel_2', 'disturbance_estimate'))
+    assert np.all(np.isfinite(est)) and np.abs(est).max() < 100.0
+    tick.cancel()
+    ex.remove_node(sim_time)
+    sim_time.destroy_node()

@@ -53,17 +53,18 @@ def run_report(run: RunBag, *, tol: float | None = None,
             'samples': int(track.stamp_ns.size),
         }
         keys = ('t_s', 't_s_paper', 'rms_all', 'rms_ss', 'max_ss')
+        entry.update({k: None for k in keys})
         if track.tau_hat is not None and track.tau_d is not None:
-            t_hat = track.stamps('disturbance_estimate')
-            t_d = track.stamps('disturbance_true')
-            if not np.array_equal(t_hat, t_d):
-                raise BagError(f'{run.path}: /{name}: estimate and truth stamps differ; '
-                               'cannot compare them sample by sample')
-            m = estimation_metrics(t_hat / 1e9, track.tau_hat, track.tau_d, tol=tol,
-                                   ss_start_s=ss_start_s).to_dict()
-            entry.update({k: m[k] for k in keys})
-        else:
-            entry.update({k: None for k in keys})
+            # compare sample by sample where both exist (a repaired or foreign bag may hold
+            # them on different stamps)
+            common, i_hat, i_d = np.intersect1d(track.stamps('disturbance_estimate'),
+                                                track.stamps('disturbance_true'),
+                                                return_indices=True)
+            entry['compared_samples'] = int(common.size)
+            if common.size:
+                m = estimation_metrics(common / 1e9, track.tau_hat[i_hat], track.tau_d[i_d],
+                                       tol=tol, ss_start_s=ss_start_s).to_dict()
+                entry.update({k: m[k] for k in keys})
         out['vessels'][name] = entry
     graph = cfg.get('graph') or {}
     leader = graph.get('leader')
