@@ -73,65 +73,26 @@ fi
 mapfile -t vessel_list <<<"$vessels"
 ready=$(( ${#vessel_list[@]} + 2 ))           # the observers, the player and the recorder
 
-pids=()
-names=()
-stop_all() {   # TERM every node (and the node under each `ros2 run`), then wait; KILL leftovers
-  local pid
-  for pid in "${pids[@]}"; do
-    pkill -TERM -P "$pid" 2>/dev/null || true
-    kill -TERM "$pid" 2>/dev/null || true
-  done
-  for _ in $(seq 50); do
-    local alive=0
-    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
-    ((alive)) || break
-    sleep 0.1
-  done
-  for pid in "${pids[@]}"; do
-    pkill -KILL -P "$pid" 2>/dev/null || true
-    kill -KILL "$pid" 2>/dev/null || true
-  done
-  wait 2>/dev/null || true
-}
-on_signal() { echo "replay_reestimate: stopping every node ($1)" >&2; stop_all; rm -rf "$work"; exit "$2"; }
-trap 'on_signal SIGINT 130' INT
-trap 'on_signal SIGTERM 143' TERM
+NODES_PROG=replay_reestimate NODES_WORK="$work"
+# shellcheck source=scripts/lib/nodes.sh
+source "$ROOT/scripts/lib/nodes.sh"
+nodes_traps
 
-start() {   # start NAME COMMAND... in the background
-  names+=("$1"); shift
-  "$@" &
-  pids+=("$!")
-}
 rec_args=(-p "scenario_file:=$scenario" -p "out:=$out" -p "input_timeout_s:=$timeout")
 [[ $force == true ]] && rec_args+=(-p force:=true)
-start recorder ros2 run vessel_formation recorder --ros-args -r __node:=recorder "${rec_args[@]}"
+nodes_start recorder ros2 run vessel_formation recorder --ros-args -r __node:=recorder "${rec_args[@]}"
 for v in "${vessel_list[@]}"; do
   # feedforward:=false: no controller runs in a replay (the recorded commands already hold it)
-  start "/$v/observer" ros2 run vessel_formation observer --ros-args -r "__ns:=/$v" \
+  nodes_start "/$v/observer" ros2 run vessel_formation observer --ros-args -r "__ns:=/$v" \
     -p "scenario_file:=$scenario" -p "method:=$observer" -p recording:=true \
     -p feedforward:=false -p "ready_nodes:=$ready" -p "input_timeout_s:=$timeout"
 done
-start bag_player ros2 run vessel_formation bag_player --ros-args -r __node:=bag_player \
+nodes_start bag_player ros2 run vessel_formation bag_player --ros-args -r __node:=bag_player \
   -p "bag:=$bag_abs" -p wait_for_subscribers:=1 -p recording:=true -p "ready_nodes:=$ready" \
   -p pace_on_estimates:=true -p "mode:=$mode" -p "rate_factor:=$rate_factor"
 
 failed=0
-live=("${pids[@]}")
-while ((${#live[@]} > 0)); do
-  rc=0
-  wait -n -p done_pid "${live[@]}" || rc=$?
-  keep=()
-  for pid in "${live[@]}"; do [[ $pid == "${done_pid:-}" ]] || keep+=("$pid"); done
-  live=("${keep[@]}")
-  if ((rc != 0)); then
-    for i in "${!pids[@]}"; do
-      [[ ${pids[$i]} == "${done_pid:-}" ]] && echo "replay_reestimate: ${names[$i]} failed (exit $rc)" >&2
-    done
-    failed=$rc
-    stop_all
-    break
-  fi
-done
+nodes_wait "$timeout" || failed=1
 rm -rf "$work"
 if ((failed != 0)); then exit 1; fi
 echo "replay_reestimate: recorded $out" >&2

@@ -52,70 +52,23 @@ if ! nodes="$(ros2 run vessel_formation run_plan "$scenario" "${plan_args[@]}")"
   rm -rf "$work"; exit 2
 fi
 
-pids=()
-names=()
-stop_all() {   # TERM every node (and the node under each `ros2 run`), then wait; KILL leftovers
-  local pid
-  for pid in "${pids[@]}"; do
-    pkill -TERM -P "$pid" 2>/dev/null || true
-    kill -TERM "$pid" 2>/dev/null || true
-  done
-  for _ in $(seq 50); do
-    local alive=0
-    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
-    ((alive)) || break
-    sleep 0.1
-  done
-  for pid in "${pids[@]}"; do
-    pkill -KILL -P "$pid" 2>/dev/null || true
-    kill -KILL "$pid" 2>/dev/null || true
-  done
-  wait 2>/dev/null || true
-}
-on_signal() { echo "run_formation: stopping every node ($1)" >&2; stop_all; rm -rf "$work"; exit "$2"; }
-trap 'on_signal SIGINT 130' INT
-trap 'on_signal SIGTERM 143' TERM
+NODES_PROG=run_formation NODES_WORK="$work"
+# shellcheck source=scripts/lib/nodes.sh
+source "$ROOT/scripts/lib/nodes.sh"
+nodes_traps
 
-start() {   # start NAME COMMAND... in the background
-  names+=("$1"); shift
-  "$@" &
-  pids+=("$!")
-}
 if [[ -n $out ]]; then
   rec_args=(-p "out:=$out")
   [[ $force == true ]] && rec_args+=(-p force:=true)
-  start recorder ros2 run vessel_formation recorder --ros-args -r __node:=recorder \
+  nodes_start recorder ros2 run vessel_formation recorder --ros-args -r __node:=recorder \
     --params-file "$params" "${rec_args[@]}"
 fi
 while read -r ns exe; do
-  start "$ns/$exe" ros2 run vessel_formation "$exe" --ros-args -r "__ns:=$ns" --params-file "$params"
+  nodes_start "$ns/$exe" ros2 run vessel_formation "$exe" --ros-args -r "__ns:=$ns" --params-file "$params"
 done <<<"$nodes"
 
-# Wait for every node. When one fails, the others notice the missing input and exit by
-# themselves within --timeout (reporting what they wait for); a watchdog stops any that don't.
 failed=0
-watchdog=""
-live=("${pids[@]}")
-while ((${#live[@]} > 0)); do
-  rc=0
-  wait -n -p done_pid "${live[@]}" || rc=$?
-  keep=()
-  for pid in "${live[@]}"; do [[ $pid == "${done_pid:-}" ]] || keep+=("$pid"); done
-  live=("${keep[@]}")
-  if ((rc != 0)); then
-    for i in "${!pids[@]}"; do
-      [[ ${pids[$i]} == "${done_pid:-}" ]] && echo "run_formation: ${names[$i]} failed (exit $rc)" >&2
-    done
-    if ((failed == 0)); then
-      failed=$rc
-      trap 'echo "run_formation: nodes still running after a failure; stopping them" >&2;
-            stop_all; rm -rf "$work"; exit 1' USR1
-      ( sleep "$(( ${timeout%.*} + 15 ))"; kill -USR1 $$ ) 2>/dev/null &
-      watchdog=$!
-    fi
-  fi
-done
-[[ -n $watchdog ]] && kill "$watchdog" 2>/dev/null
+nodes_wait "$timeout" || failed=1
 rm -rf "$work"
 if ((failed != 0)); then exit 1; fi
 [[ -n $out ]] && echo "run_formation: recorded $out" >&2

@@ -9,7 +9,6 @@ only read.
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import sys
 from collections.abc import Sequence
@@ -19,7 +18,7 @@ from typing import Any
 from vessel_formation.analysis import run_report
 from vessel_formation.bag import RunBag, read_run_bag, write_run_bag
 from vessel_formation.cli.common import Progress, parse_params, run_main
-from vessel_formation.cli.report import format_table
+from vessel_formation.cli.report import print_report
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.models import PRESETS
 from vessel_formation.observers import OBSERVER_NAMES
@@ -182,11 +181,7 @@ def _main(argv: list[str]) -> int:
     if not args.quiet:
         print(f'wrote {written} ({len(tracks)} vessels, {samples} estimates)',
               file=sys.stderr)
-    if args.json:
-        json.dump(report, sys.stdout, allow_nan=False, default=float)
-        sys.stdout.write('\n')
-    else:
-        print(format_table(report))
+    print_report(report, as_json=args.json)
     return 0
 
 

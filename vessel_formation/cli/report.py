@@ -56,14 +56,19 @@ def format_table(report: dict[str, Any]) -> str:
     return '\n'.join(lines)
 
 
-def _main(argv: list[str]) -> int:
-    args = build_parser().parse_args(argv)
-    report = run_report(read_run_bag(args.bag), tol=args.tol, ss_start_s=args.ss_start)
-    if args.json:
+def print_report(report: dict[str, Any], *, as_json: bool) -> None:
+    """Print a report: one JSON object on stdout, or the table."""
+    if as_json:
         json.dump(report, sys.stdout, allow_nan=False, default=float)
         sys.stdout.write('\n')
     else:
         print(format_table(report))
+
+
+def _main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    report = run_report(read_run_bag(args.bag), tol=args.tol, ss_start_s=args.ss_start)
+    print_report(report, as_json=args.json)
     return 0
 
 

@@ -3,15 +3,16 @@
 For every vessel ``<v>`` of the bag (parameter ``vessels``: all by default) it publishes
 ``/<v>/odom``, ``/<v>/control_wrench`` and, where recorded and ``publish_truth`` is set,
 ``/<v>/disturbance_true``, in stamp order, with the recorded stamps and values (project
-layout: frame ``map``, child ``<v>/base_link``), on the lossless lock-step QoS (reliable,
-keep-all), so live ``observer`` nodes re-estimate the run. It
+layout: frame ``map``, child ``<v>/base_link``), on the lock-step data QoS (reliable,
+keep-last 10000, ``nodes.base.DATA_QOS``), so live ``observer`` nodes re-estimate the run. It
 
 * waits until each publisher has its subscribers (``wait_for_subscribers`` per odometry and
   wrench topic, plus one on every topic with ``recording``) and, with ``ready_nodes`` > 0,
   until that many nodes have joined the run's start barrier (``/vessel_formation/ready``, see
   :class:`~vessel_formation.nodes.base.StartBarrier`);
-* ``mode`` lockstep (default): publishes as fast as flow control allows (reliable keep-all:
-  a subscriber whose queue is full holds the player back; nothing is dropped). With
+* ``mode`` lockstep (default): publishes as fast as it can; a subscriber may lag at most the
+  10000-sample history, so for longer bags use ``pace_on_estimates`` (the replay script
+  does). With
   ``pace_on_estimates`` it also listens to ``/<v>/disturbance_estimate`` and stays at most
   ``window_steps`` steps ahead of the slowest observer, which bounds what is in flight (the
   replay script uses it). ``realtime``: each message at its stamp, scaled by
@@ -46,7 +47,8 @@ from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, VesselFormationError
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_TRUE, ODOM
 from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, MODES, StartBarrier,
-                                         StartupError, describe, endpoint_gaps)
+                                         StartupError, declare, declare_positive,
+                                         endpoint_gaps)
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, stamp_ns
 from vessel_formation.nodes.messages import WORLD_FRAME, base_frame
 from vessel_formation.nodes.runner import run_node
@@ -176,13 +178,10 @@ class BagPlayerNode(Node):
 
     # ------------------------------------------------------------------ helpers
     def _param(self, name: str, default: Any, text: str, **kwargs: Any) -> Any:
-        return self.declare_parameter(name, default, describe(text, **kwargs)).value
+        return declare(self, name, default, text, **kwargs)
 
     def _positive(self, name: str, default: float, text: str) -> float:
-        value = self._param(name, default, text)
-        if not isinstance(value, (int, float)) or not value > 0:
-            raise StartupError(f'parameter {name}: must be a number > 0 (got {value!r})')
-        return float(value)
+        return declare_positive(self, name, default, text)
 
     @staticmethod
     def _now() -> float:
@@ -249,7 +248,7 @@ class BagPlayerNode(Node):
             while i < limit:
                 s, k = self._items[i]
                 stream = self.streams[s]
-                try:   # reliable keep-all: blocks while a subscriber's queue is full
+                try:
                     stream.publisher.publish(stream.encode(k))
                 except _rclpy.RCLError as err:   # still full after the blocking time: retry
                     self.get_logger().debug(f'{stream.topic}: {err}; retrying')

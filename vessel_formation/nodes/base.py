@@ -129,6 +129,19 @@ def describe(text: str, *, read_only: bool = False, **kwargs: Any) -> ParameterD
     return ParameterDescriptor(description=text, read_only=read_only, **kwargs)
 
 
+def declare(node: Node, name: str, default: Any, text: str, **kwargs: Any) -> Any:
+    """Declare a parameter with its description; returns its (possibly overridden) value."""
+    return node.declare_parameter(name, default, describe(text, **kwargs)).value
+
+
+def declare_positive(node: Node, name: str, default: float, text: str) -> float:
+    """Declare a number parameter that must be > 0 (StartupError naming it otherwise)."""
+    value = declare(node, name, default, text)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise StartupError(f'parameter {name}: must be a number > 0 (got {value!r})')
+    return float(value)
+
+
 class EngineNode(Node):
     """Base of the role nodes; subclasses set ``ENGINE`` and may add parameters."""
 
@@ -219,13 +232,10 @@ class EngineNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _param(self, name: str, default: Any, text: str, **kwargs: Any) -> Any:
-        return self.declare_parameter(name, default, describe(text, **kwargs)).value
+        return declare(self, name, default, text, **kwargs)
 
     def _positive(self, name: str, default: float, text: str) -> float:
-        value = self._param(name, default, text)
-        if not isinstance(value, (int, float)) or not value > 0:
-            raise StartupError(f'parameter {name}: must be a number > 0 (got {value!r})')
-        return float(value)
+        return declare_positive(self, name, default, text)
 
     def _load_scenario(self) -> Scenario:
         path = self._param('scenario_file', '', 'the scenario YAML every node of the run '

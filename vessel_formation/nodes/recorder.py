@@ -28,7 +28,7 @@ from vessel_formation.errors import ConfigError, VesselFormationError
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import Key, scenario_engines
 from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, StartBarrier,
-                                         StartupError, describe, endpoint_gaps)
+                                         StartupError, declare, endpoint_gaps)
 from vessel_formation.nodes.cdr import stamp_ns
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
@@ -52,7 +52,7 @@ class RecorderNode(Node):
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         def param(name: str, default: Any, text: str) -> Any:
-            return self.declare_parameter(name, default, describe(text)).value
+            return declare(self, name, default, text)
 
         path = param('scenario_file', '', 'the run\'s scenario YAML')
         out = param('out', '', 'output bag directory (must not exist unless force)')

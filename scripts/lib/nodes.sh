@@ -1,0 +1,74 @@
+# shellcheck shell=bash
+# Process handling shared by scripts/run_formation.sh and scripts/replay_reestimate.sh.
+# Source it, set NODES_PROG (message prefix) and NODES_WORK (a temp dir removed at the end),
+# then: nodes_traps; nodes_start NAME COMMAND...; nodes_wait TIMEOUT_S (returns the status).
+
+nodes_pids=()
+nodes_names=()
+
+nodes_stop_all() {   # TERM every node (and the node under each `ros2 run`), wait; KILL leftovers
+  local pid alive
+  for pid in "${nodes_pids[@]}"; do
+    pkill -TERM -P "$pid" 2>/dev/null || true
+    kill -TERM "$pid" 2>/dev/null || true
+  done
+  for _ in $(seq 50); do
+    alive=0
+    for pid in "${nodes_pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
+    ((alive)) || break
+    sleep 0.1
+  done
+  for pid in "${nodes_pids[@]}"; do
+    pkill -KILL -P "$pid" 2>/dev/null || true
+    kill -KILL "$pid" 2>/dev/null || true
+  done
+  wait 2>/dev/null || true
+}
+
+nodes_on_signal() {   # nodes_on_signal NAME STATUS
+  echo "$NODES_PROG: stopping every node ($1)" >&2
+  nodes_stop_all
+  rm -rf "$NODES_WORK"
+  exit "$2"
+}
+
+nodes_traps() {
+  trap 'nodes_on_signal SIGINT 130' INT
+  trap 'nodes_on_signal SIGTERM 143' TERM
+}
+
+nodes_start() {   # nodes_start NAME COMMAND... : run COMMAND in the background
+  nodes_names+=("$1"); shift
+  "$@" &
+  nodes_pids+=("$!")
+}
+
+# Wait for every node. When one fails, the others notice the missing input and exit by
+# themselves within TIMEOUT_S (reporting what they wait for); a watchdog stops any that don't.
+# Returns 0 if every node succeeded, 1 otherwise.
+nodes_wait() {
+  local timeout_s=$1 failed=0 watchdog="" rc pid i keep live
+  live=("${nodes_pids[@]}")
+  while ((${#live[@]} > 0)); do
+    rc=0
+    wait -n -p done_pid "${live[@]}" || rc=$?
+    keep=()
+    for pid in "${live[@]}"; do [[ $pid == "${done_pid:-}" ]] || keep+=("$pid"); done
+    live=("${keep[@]}")
+    if ((rc != 0)); then
+      for i in "${!nodes_pids[@]}"; do
+        [[ ${nodes_pids[$i]} == "${done_pid:-}" ]] &&
+          echo "$NODES_PROG: ${nodes_names[$i]} failed (exit $rc)" >&2
+      done
+      if ((failed == 0)); then
+        failed=1
+        trap 'echo "$NODES_PROG: nodes still running after a failure; stopping them" >&2;
+              nodes_stop_all; rm -rf "$NODES_WORK"; exit 1' USR1
+        ( sleep "$(( ${timeout_s%.*} + 15 ))"; kill -USR1 $$ ) 2>/dev/null &
+        watchdog=$!
+      fi
+    fi
+  done
+  [[ -n $watchdog ]] && kill "$watchdog" 2>/dev/null
+  return "$failed"
+}
