@@ -171,26 +171,32 @@ def test_validation_names_vessel_and_field(tmp_path: Path, mutate, match: str) -
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize('target', ['serialize', 'write'])
+@pytest.mark.parametrize('target', ['encode', 'write'])
 def test_failure_mid_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                           target: str) -> None:
+    """A failure after 300 messages, while encoding a payload or in the writer's write call,
+    leaves neither the new path nor a partial directory, and a bag being replaced survives."""
     old = write_run_bag(tmp_path / 'b', make_tracks(seed=1), scenario_yaml='old: 1\n')
     calls = {'n': 0}
-    if target == 'serialize':
-        obj, name = bag._typestore(), 'serialize_cdr'
+    if target == 'encode':
+        from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec
+
+        targets = [(OdometryCodec, 'encode'), (WrenchCodec, 'encode')]
     else:
         import rosbags.rosbag2
 
-        obj, name = rosbags.rosbag2.Writer, 'write'
-    real = getattr(obj, name)
+        targets = [(rosbags.rosbag2.Writer, 'write')]
 
-    def flaky(*args, **kwargs):
-        calls['n'] += 1
-        if calls['n'] > 300:
-            raise RuntimeError('disk on fire')
-        return real(*args, **kwargs)
+    def flaky_of(real):
+        def flaky(*args, **kwargs):
+            calls['n'] += 1
+            if calls['n'] > 300:
+                raise RuntimeError('disk on fire')
+            return real(*args, **kwargs)
+        return flaky
 
-    monkeypatch.setattr(obj, name, flaky)
+    for obj, name in targets:
+        monkeypatch.setattr(obj, name, flaky_of(getattr(obj, name)))
     with pytest.raises(RuntimeError, match='disk on fire'):
         write_run_bag(tmp_path / 'new', make_tracks(), scenario_yaml=None)
     with pytest.raises(RuntimeError, match='disk on fire'):

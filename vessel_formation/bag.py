@@ -91,6 +91,7 @@ from rosbags.typesys.store import Typestore
 
 from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, ConfigError, VesselFormationError
+from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec   # math/struct only
 
 __all__ = [
     'BAG_VERSION', 'ODOMETRY', 'ROLES', 'SCENARIO_KEY', 'SCENARIO_TOPIC', 'STRING',
@@ -300,67 +301,29 @@ def _validate_tracks(tracks: Mapping[str, VesselTrack]) -> list[_Checked]:
 
 
 # ---------------------------------------------------------------------------------------------
-# Serialisation: one prototype message per topic, mutated and serialised per sample (safe: the
-# bytes are produced before the next mutation).
+# Serialisation: per topic one CDR byte template (fixed frame ids, zero covariances), into which
+# each sample's fields are packed at their offsets (vessel_formation.nodes.cdr, the codecs the
+# nodes publish with; the bytes are those rosbags' serializer produces for the same message).
 
-Payloads = Iterator[tuple[int, int, memoryview]]  # (stamp_ns, tie-break order, CDR bytes)
-
-
-def _split_stamps(stamps: np.ndarray) -> tuple[list[int], list[int], list[int]]:
-    sec, nsec = np.divmod(stamps, _NS)
-    return stamps.tolist(), sec.tolist(), nsec.tolist()
+Payloads = Iterator[tuple[int, int, bytes]]  # (stamp_ns, tie-break order, CDR bytes)
 
 
 def _odom_payloads(vessel: str, order: int, stamps: np.ndarray, eta: np.ndarray,
                    nu: np.ndarray) -> Payloads:
-    ts = _typestore()
-    t = ts.types
-    zero_cov = np.zeros(36)
-    msg = t[ODOMETRY](
-        header=t['std_msgs/msg/Header'](
-            stamp=t['builtin_interfaces/msg/Time'](sec=0, nanosec=0), frame_id=WORLD_FRAME),
-        child_frame_id=base_frame(vessel),
-        pose=t['geometry_msgs/msg/PoseWithCovariance'](
-            pose=t['geometry_msgs/msg/Pose'](
-                position=t['geometry_msgs/msg/Point'](x=0.0, y=0.0, z=0.0),
-                orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)),
-            covariance=zero_cov),
-        twist=t['geometry_msgs/msg/TwistWithCovariance'](
-            twist=t['geometry_msgs/msg/Twist'](
-                linear=t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0),
-                angular=t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)),
-            covariance=zero_cov))
-    stamp, pos = msg.header.stamp, msg.pose.pose.position
-    quat, lin, ang = msg.pose.pose.orientation, msg.twist.twist.linear, msg.twist.twist.angular
+    encode = OdometryCodec(WORLD_FRAME, base_frame(vessel)).encode
     quats = [yaw_to_quaternion(psi) for psi in eta[:, 2].tolist()]
     cols = (eta[:, 0].tolist(), eta[:, 1].tolist(), [q[0] for q in quats],
             [q[1] for q in quats], nu[:, 0].tolist(), nu[:, 1].tolist(), nu[:, 2].tolist())
-    serialize = ts.serialize_cdr
-    for k, sec, nsec, x, y, qz, qw, u, v, r in zip(*_split_stamps(stamps), *cols):
-        stamp.sec, stamp.nanosec = sec, nsec
-        pos.x, pos.y, quat.z, quat.w = x, y, qz, qw
-        lin.x, lin.y, ang.z = u, v, r
-        yield k, order, serialize(msg, ODOMETRY)
+    for k, x, y, qz, qw, u, v, r in zip(stamps.tolist(), *cols):
+        yield k, order, encode(k, x, y, qz, qw, u, v, r)
 
 
 def _wrench_payloads(vessel: str, order: int, stamps: np.ndarray,
                      tau: np.ndarray) -> Payloads:
-    ts = _typestore()
-    t = ts.types
-    vec = t['geometry_msgs/msg/Vector3']
-    msg = t[WRENCH_STAMPED](
-        header=t['std_msgs/msg/Header'](
-            stamp=t['builtin_interfaces/msg/Time'](sec=0, nanosec=0),
-            frame_id=base_frame(vessel)),
-        wrench=t['geometry_msgs/msg/Wrench'](force=vec(x=0.0, y=0.0, z=0.0),
-                                             torque=vec(x=0.0, y=0.0, z=0.0)))
-    stamp, force, torque = msg.header.stamp, msg.wrench.force, msg.wrench.torque
-    serialize = ts.serialize_cdr
+    encode = WrenchCodec(base_frame(vessel)).encode
     cols = (tau[:, 0].tolist(), tau[:, 1].tolist(), tau[:, 2].tolist())
-    for k, sec, nsec, fx, fy, tz in zip(*_split_stamps(stamps), *cols):
-        stamp.sec, stamp.nanosec = sec, nsec
-        force.x, force.y, torque.z = fx, fy, tz
-        yield k, order, serialize(msg, WRENCH_STAMPED)
+    for k, fx, fy, tz in zip(stamps.tolist(), *cols):
+        yield k, order, encode(k, fx, fy, tz)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -28,6 +28,11 @@ Lag compensation: an interval estimate refers to the interval's midpoint, half a
 its stamp. With ``lag_compensation`` on (default) the published estimate is extrapolated
 linearly from the last two interval estimates to the stamp t_k; off, the raw interval
 estimate is published. Both keep the stamp t_k.
+
+Arithmetic: the per-sample path runs in scalar float arithmetic (it runs once per vessel and
+sample, where numpy's per-call overhead would dominate); products with the mass matrix are
+summed left to right, the same on every machine (numpy's ``M @ x`` may fuse multiply-adds
+depending on the BLAS it runs on).
 """
 from __future__ import annotations
 
@@ -67,7 +72,11 @@ def parse_method(name: Any, field: str = 'observer.method') -> ObserverMethod:
 
 
 class Model(Protocol):
-    """What an observer needs of a vessel model (see :mod:`vessel_formation.models`)."""
+    """What an observer needs of a vessel model (see :mod:`vessel_formation.models`).
+
+    A model may also offer ``n_floats(u, v, r) -> (n1, n2, n3)``, the same values as ``n`` as
+    plain floats; the observers use it when present (``M`` is read once, at construction).
+    """
 
     M: np.ndarray
     M_inv: np.ndarray
@@ -167,6 +176,23 @@ def gains_to_config(gains: Any) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------- observer core
 
+class _MassMatrix:
+    """``M @ x`` for a 3x3 matrix in scalar arithmetic (rows summed left to right)."""
+
+    __slots__ = ('rows',)
+
+    def __init__(self, M: Any) -> None:
+        m = np.asarray(M, dtype=float)
+        if m.shape != (3, 3):
+            raise ValueError(f'the mass matrix must be 3x3, got shape {m.shape}')
+        self.rows = tuple(tuple(float(x) for x in row) for row in m)
+
+    def __call__(self, a: float, b: float, c: float) -> tuple[float, float, float]:
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = self.rows
+        return (m00 * a + m01 * b + m02 * c, m10 * a + m11 * b + m12 * c,
+                m20 * a + m21 * b + m22 * c)
+
+
 class DisturbanceObserver:
     """Base class: turns samples into interval measurements d_bar and publishes estimates.
 
@@ -179,23 +205,31 @@ class DisturbanceObserver:
     def __init__(self, model: Model, *, lag_compensation: bool = True) -> None:
         self.model = model
         self.lag_compensation = as_bool(lag_compensation, 'lag_compensation')
+        self._Mx = _MassMatrix(model.M)
+        n_floats = getattr(model, 'n_floats', None)
+        if n_floats is None:
+            def n_floats(u: float, v: float, r: float) -> tuple[float, float, float]:
+                n1, n2, n3 = (float(x) for x in model.n(np.array([u, v, r])))
+                return n1, n2, n3
+        self._n_floats = n_floats
         self.reset()
 
     # --- public interface
     def reset(self) -> None:
         """Forget every sample; the next :meth:`update` starts the observer (chi(0) = nu(0))."""
+        # the per-sample state is kept as tuples of floats (see the module docstring)
         self._t: float | None = None
-        self._nu: np.ndarray | None = None
-        self._n: np.ndarray | None = None
-        self._raw = np.zeros(3)
+        self._nu: tuple[float, float, float] | None = None
+        self._n: tuple[float, float, float] | None = None
+        self._raw = (0.0, 0.0, 0.0)
         self._h_raw: float | None = None     # length of the interval of the last raw estimate
-        self._estimate = np.zeros(3)
+        self._estimate = (0.0, 0.0, 0.0)
         self._reset_state()
 
     @property
     def estimate(self) -> np.ndarray:
-        """The last published estimate [N, N, N m] (body frame)."""
-        return self._estimate.copy()
+        """The last published estimate [N, N, N m] (body frame), a new array."""
+        return np.array(self._estimate)
 
     @property
     def started(self) -> bool:
@@ -213,35 +247,50 @@ class DisturbanceObserver:
         tau = np.asarray(tau, dtype=float)
         if nu.shape != (3,) or tau.shape != (3,):
             raise ValueError(f'nu and tau must have shape (3,), got {nu.shape} and {tau.shape}')
-        if not (math.isfinite(stamp_s) and np.all(np.isfinite(nu))):
+        u, v, r = nu.tolist()
+        isfinite = math.isfinite
+        if not (isfinite(stamp_s) and isfinite(u) and isfinite(v) and isfinite(r)):
             raise ValueError(f'non-finite sample rejected: stamp={stamp_s!r}, nu={nu.tolist()}')
-        n_k = self.model.n(nu)
+        n1, n2, n3 = self._n_floats(u, v, r)
         if self._t is None:
-            self._t, self._nu, self._n = float(stamp_s), nu.copy(), n_k
-            return self.estimate
+            self._t, self._nu, self._n = float(stamp_s), (u, v, r), (n1, n2, n3)
+            return np.array(self._estimate)
         h = float(stamp_s) - self._t
         if h == 0.0:
-            return self.estimate
+            return np.array(self._estimate)
         if h < 0.0:
             raise ValueError(f'stamp {stamp_s!r} s is older than the last one {self._t!r} s')
-        if not np.all(np.isfinite(tau)):
+        t1, t2, t3 = tau.tolist()
+        if not (isfinite(t1) and isfinite(t2) and isfinite(t3)):
             raise ValueError(f'non-finite wrench rejected: tau={tau.tolist()}')
-        d_bar = (self.model.M @ (nu - self._nu)) / h - tau + 0.5 * (self._n + n_k)
+        # d_bar = M (nu - nu_prev) / h - tau + (n_prev + n_k) / 2, element by element
+        u0, v0, r0 = self._nu
+        p1, p2, p3 = self._n
+        a1, a2, a3 = self._Mx(u - u0, v - v0, r - r0)
+        d_bar = (a1 / h - t1 + 0.5 * (p1 + n1), a2 / h - t2 + 0.5 * (p2 + n2),
+                 a3 / h - t3 + 0.5 * (p3 + n3))
         raw = self._step(h, d_bar)
         estimate = raw
         if self.lag_compensation and self._h_raw is not None:
             # the raw estimates refer to interval midpoints: extrapolate to the stamp t_k
-            slope = (raw - self._raw) / (0.5 * (h + self._h_raw))
-            estimate = raw + 0.5 * h * slope
-        self._t, self._nu, self._n = float(stamp_s), nu.copy(), n_k
+            # (raw + h/2 * slope with slope = (raw - raw_prev) / ((h + h_prev) / 2))
+            w = 0.5 * (h + self._h_raw)
+            hh = 0.5 * h
+            q1, q2, q3 = self._raw
+            e1, e2, e3 = raw
+            estimate = (e1 + hh * ((e1 - q1) / w), e2 + hh * ((e2 - q2) / w),
+                        e3 + hh * ((e3 - q3) / w))
+        self._t, self._nu, self._n = float(stamp_s), (u, v, r), (n1, n2, n3)
         self._raw, self._h_raw, self._estimate = raw, h, estimate
-        return self.estimate
+        return np.array(estimate)
 
     # --- subclass hooks
     def _reset_state(self) -> None:
         raise NotImplementedError
 
-    def _step(self, h: float, d_bar: np.ndarray) -> np.ndarray:
+    def _step(self, h: float, d_bar: tuple[float, float, float]
+              ) -> tuple[float, float, float]:
+        """One interval of length h with measurement d_bar; the raw interval estimate."""
         raise NotImplementedError
 
 
@@ -263,19 +312,34 @@ class TsmoFamilyObserver(DisturbanceObserver):
                        (True, True): ObserverMethod.TSMO}[(smooth, terminal)]
         self._ke3 = self.gains.ke3 if terminal else 0.0
         self._m = tuple(float(x) for x in np.asarray(model.M, dtype=float).ravel())
+        self._ke1, self._ke2 = float(self.gains.ke1), float(self.gains.ke2)
+        self._eps, self._alpha = float(self.gains.eps), self.gains.alpha
         super().__init__(model, lag_compensation=lag_compensation)
 
     def _reset_state(self) -> None:
-        self.Pi = np.zeros(3)   # chi(0) = nu(0)
+        self._pi: tuple[float, float, float] = (0.0, 0.0, 0.0)   # chi(0) = nu(0)
+
+    @property
+    def Pi(self) -> np.ndarray:
+        """The observer error Pi = nu - chi [m/s, m/s, rad/s], a new array."""
+        return np.array(self._pi)
+
+    @Pi.setter
+    def Pi(self, value: np.ndarray) -> None:
+        Pi = np.array(value, dtype=float)
+        if Pi.shape != (3,):
+            raise ValueError(f'Pi must have shape (3,), got {Pi.shape}')
+        p1, p2, p3 = Pi.tolist()
+        self._pi = (p1, p2, p3)
 
     def set_initial_error(self, Pi0: np.ndarray) -> None:
         """Start from chi(0) = nu(0) - Pi0 instead of chi(0) = nu(0) (finite-time studies)."""
-        self.Pi = np.array(Pi0, dtype=float)
+        self.Pi = Pi0
 
     @property
     def chi(self) -> np.ndarray | None:
         """The observer state chi = nu - Pi [m/s, m/s, rad/s] (None before the first sample)."""
-        return None if self._nu is None else self._nu - self.Pi
+        return None if self._nu is None else np.array(self._nu) - self.Pi
 
     def f(self, Pi: np.ndarray) -> np.ndarray:
         """The estimation law tau_hat = f(Pi) (sgn(0) = 0 for the sign laws)."""
@@ -289,63 +353,74 @@ class TsmoFamilyObserver(DisturbanceObserver):
             out = out + self._ke3 * np.abs(Pi) ** g.alpha * np.sign(Pi)
         return out
 
-    def _step(self, h: float, d_bar: np.ndarray) -> np.ndarray:
-        M = self.model.M
-        b = M @ self.Pi + h * d_bar
+    def _step(self, h: float, d_bar: tuple[float, float, float]
+              ) -> tuple[float, float, float]:
+        # b = M Pi_{k-1} + h d_bar, tau_hat = (b - M Pi_k) / h
+        Mx = self._Mx
+        c1, c2, c3 = Mx(*self._pi)
+        b = (c1 + h * d_bar[0], c2 + h * d_bar[1], c3 + h * d_bar[2])
         if self.smooth:
-            Pi = self._solve_smooth(h, b, self.Pi)
+            Pi = self._solve_smooth(h, b, self._pi)
         else:
-            Pi = self._solve_sign(h, b, self.Pi)
-        tau_hat = (b - M @ Pi) / h
-        self.Pi = Pi
-        return tau_hat
+            Pi = self._solve_sign(h, np.array(b), np.array(self._pi))
+        c1, c2, c3 = Mx(*Pi)
+        self._pi = Pi
+        return (b[0] - c1) / h, (b[1] - c2) / h, (b[2] - c3) / h
 
     # The implicit step is the minimiser of a strictly convex potential whose gradient is
     # M Pi + h f(Pi) - b; it is found by Newton's method with an Armijo line search, written
     # in scalar arithmetic because it runs once per vessel and sample.
     def _potential(self, h: float, b: tuple[float, ...], p: tuple[float, ...]) -> float:
-        g = self.gains
         m = self._m
+        eps = self._eps
         p1, p2, p3 = p
         nrm = math.sqrt(p1 * p1 + p2 * p2 + p3 * p3)
         quad = (m[0] * p1 * p1 + m[4] * p2 * p2 + m[8] * p3 * p3
                 + 2.0 * (m[1] * p1 * p2 + m[2] * p1 * p3 + m[5] * p2 * p3))
-        val = 0.5 * quad - (b[0] * p1 + b[1] * p2 + b[2] * p3) + 0.5 * h * g.ke1 * nrm * nrm
-        val += h * g.ke2 * (nrm - g.eps * math.log1p(nrm / g.eps))
+        val = 0.5 * quad - (b[0] * p1 + b[1] * p2 + b[2] * p3) + 0.5 * h * self._ke1 * nrm * nrm
+        val += h * self._ke2 * (nrm - eps * math.log1p(nrm / eps))
         if self._ke3:
-            a1 = 1.0 + g.alpha
+            a1 = 1.0 + self._alpha
             val += h * self._ke3 * (abs(p1) ** a1 + abs(p2) ** a1 + abs(p3) ** a1) / a1
         return val
 
     def _residual(self, h: float, b: tuple[float, ...], p: tuple[float, ...]
-                  ) -> tuple[list[float], float, float, float]:
+                  ) -> tuple[tuple[float, float, float], float, float, float]:
         """Gradient M p + h f(p) - b of the potential, ||p||, h ke2/(||p||+eps), its scale."""
-        g = self.gains
         m = self._m
         p1, p2, p3 = p
         nrm = math.sqrt(p1 * p1 + p2 * p2 + p3 * p3)
-        w = h * g.ke2 / (nrm + g.eps)
-        hk1 = h * g.ke1
-        f = [hk1 * x + w * x for x in p]
+        w = h * self._ke2 / (nrm + self._eps)
+        hk1 = h * self._ke1
+        f1, f2, f3 = hk1 * p1 + w * p1, hk1 * p2 + w * p2, hk1 * p3 + w * p3
         if self._ke3:
             hk3 = h * self._ke3
-            f = [fi + hk3 * math.copysign(abs(x) ** g.alpha, x) for fi, x in zip(f, p)]
-        mp = [m[0] * p1 + m[1] * p2 + m[2] * p3, m[3] * p1 + m[4] * p2 + m[5] * p3,
-              m[6] * p1 + m[7] * p2 + m[8] * p3]
-        grad = [mp[j] + f[j] - b[j] for j in range(3)]
-        scale = max(abs(x) for x in (*b, *mp, *f))
+            alpha = self._alpha
+            copysign = math.copysign
+            f1 = f1 + hk3 * copysign(abs(p1) ** alpha, p1)
+            f2 = f2 + hk3 * copysign(abs(p2) ** alpha, p2)
+            f3 = f3 + hk3 * copysign(abs(p3) ** alpha, p3)
+        mp1 = m[0] * p1 + m[1] * p2 + m[2] * p3
+        mp2 = m[3] * p1 + m[4] * p2 + m[5] * p3
+        mp3 = m[6] * p1 + m[7] * p2 + m[8] * p3
+        b1, b2, b3 = b
+        grad = (mp1 + f1 - b1, mp2 + f2 - b2, mp3 + f3 - b3)
+        scale = max(abs(b1), abs(b2), abs(b3), abs(mp1), abs(mp2), abs(mp3),
+                    abs(f1), abs(f2), abs(f3))
         return grad, nrm, w, scale
 
-    def _solve_smooth(self, h: float, b_vec: np.ndarray, Pi0: np.ndarray) -> np.ndarray:
-        g = self.gains
+    def _solve_smooth(self, h: float, b: tuple[float, float, float],
+                      p: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The smooth laws' implicit step: Pi_k from b = M Pi_{k-1} + h d_bar, from Pi_{k-1} = p."""
         m = self._m
-        b = tuple(float(x) for x in b_vec)
-        p = tuple(float(x) for x in Pi0)
-        hk1, hk2, hk3, eps, alpha = h * g.ke1, h * g.ke2, h * self._ke3, g.eps, g.alpha
-        floor = 1e-12 * (max(abs(x) for x in b) + 1.0)
-        grad, nrm, w, scale = self._residual(h, b, p)
+        hk1, hk2, hk3, eps, alpha = h * self._ke1, h * self._ke2, h * self._ke3, \
+            self._eps, self._alpha
+        floor = 1e-12 * (max(abs(b[0]), abs(b[1]), abs(b[2])) + 1.0)
+        residual, potential, sqrt = self._residual, self._potential, math.sqrt
+        grad, nrm, w, scale = residual(h, b, p)
         for _ in range(100):
-            r0 = max(abs(grad[0]), abs(grad[1]), abs(grad[2]))
+            g1, g2, g3 = grad
+            r0 = max(abs(g1), abs(g2), abs(g3))
             if r0 <= 4e-16 * scale:
                 break
             p1, p2, p3 = p
@@ -353,46 +428,52 @@ class TsmoFamilyObserver(DisturbanceObserver):
             # (the ke3 curvature is capped where |Pi_j| -> 0; any SPD matrix gives a descent
             # direction and the line search keeps the iteration convergent)
             c = hk2 / (nrm * (nrm + eps) ** 2) if nrm > 0.0 else 0.0
-            d = [m[0] + hk1 + w, m[4] + hk1 + w, m[8] + hk1 + w]
+            d1, d2, d3 = m[0] + hk1 + w, m[4] + hk1 + w, m[8] + hk1 + w
             if hk3:
-                d = [di + hk3 * alpha * max(abs(x), floor) ** (alpha - 1.0)
-                     for di, x in zip(d, p)]
-            H11, H22, H33 = d[0] - c * p1 * p1, d[1] - c * p2 * p2, d[2] - c * p3 * p3
+                am1 = alpha - 1.0
+                d1 = d1 + hk3 * alpha * max(abs(p1), floor) ** am1
+                d2 = d2 + hk3 * alpha * max(abs(p2), floor) ** am1
+                d3 = d3 + hk3 * alpha * max(abs(p3), floor) ** am1
+            H11, H22, H33 = d1 - c * p1 * p1, d2 - c * p2 * p2, d3 - c * p3 * p3
             H12, H13, H23 = m[1] - c * p1 * p2, m[2] - c * p1 * p3, m[5] - c * p2 * p3
             # Cholesky solve of H s = -grad
-            l11 = math.sqrt(H11)
+            l11 = sqrt(H11)
             l21, l31 = H12 / l11, H13 / l11
-            l22 = math.sqrt(H22 - l21 * l21)
+            l22 = sqrt(H22 - l21 * l21)
             l32 = (H23 - l31 * l21) / l22
-            l33 = math.sqrt(H33 - l31 * l31 - l32 * l32)
-            y1 = -grad[0] / l11
-            y2 = (-grad[1] - l21 * y1) / l22
-            y3 = (-grad[2] - l31 * y1 - l32 * y2) / l33
+            l33 = sqrt(H33 - l31 * l31 - l32 * l32)
+            y1 = -g1 / l11
+            y2 = (-g2 - l21 * y1) / l22
+            y3 = (-g3 - l31 * y1 - l32 * y2) / l33
             s3 = y3 / l33
             s2 = (y2 - l32 * s3) / l22
             s1 = (y1 - l21 * s2 - l31 * s3) / l11
-            # Step acceptance: Armijo on the potential, or a smaller residual (near the
+            # Step acceptance: a smaller residual, or Armijo on the potential (near the
             # solution the potential's decrease is below its rounding and only the residual
-            # still tells progress).
-            phi0 = self._potential(h, b, p)
-            slope = grad[0] * s1 + grad[1] * s2 + grad[2] * s3
+            # still tells progress); the potential at p is only needed for the latter.
+            phi0 = None
+            slope = g1 * s1 + g2 * s2 + g3 * s3
             t = 1.0
             while True:
                 trial = (p1 + t * s1, p2 + t * s2, p3 + t * s3)
-                tgrad, tnrm, tw, tscale = self._residual(h, b, trial)
-                if max(abs(x) for x in tgrad) < r0 or \
-                        self._potential(h, b, trial) <= phi0 + 1e-4 * t * slope:
+                tgrad, tnrm, tw, tscale = residual(h, b, trial)
+                if max(abs(tgrad[0]), abs(tgrad[1]), abs(tgrad[2])) < r0:
+                    break
+                if phi0 is None:
+                    phi0 = potential(h, b, p)
+                if potential(h, b, trial) <= phi0 + 1e-4 * t * slope:
                     break
                 t *= 0.5
                 if t < 1e-12:
-                    return np.array(p)       # no representable progress: p is the solution
+                    return p                 # no representable progress: p is the solution
             moved = max(abs(trial[0] - p1), abs(trial[1] - p2), abs(trial[2] - p3))
             p, grad, nrm, w, scale = trial, tgrad, tnrm, tw, tscale
-            if moved <= 1e-17 * (1.0 + max(abs(x) for x in p)):
+            if moved <= 1e-17 * (1.0 + max(abs(p[0]), abs(p[1]), abs(p[2]))):
                 break
-        return np.array(p)
+        return p
 
-    def _solve_sign(self, h: float, b: np.ndarray, Pi0: np.ndarray) -> np.ndarray:
+    def _solve_sign(self, h: float, b: np.ndarray, Pi0: np.ndarray
+                    ) -> tuple[float, float, float]:
         """Exact cyclic coordinate descent for the nonsmooth (sign-law) implicit step."""
         g = self.gains
         M = self.model.M
@@ -425,7 +506,8 @@ class TsmoFamilyObserver(DisturbanceObserver):
                 Pi[j] = x
             if change <= 1e-17 * (1.0 + float(np.max(np.abs(Pi)))):
                 break
-        return Pi
+        p1, p2, p3 = Pi.tolist()
+        return p1, p2, p3
 
 
 class EcdoObserver(DisturbanceObserver):
@@ -443,12 +525,15 @@ class EcdoObserver(DisturbanceObserver):
         super().__init__(model, lag_compensation=lag_compensation)
 
     def _reset_state(self) -> None:
-        self._tau_hat = np.zeros(3)
+        self._tau_hat = (0.0, 0.0, 0.0)
 
-    def _step(self, h: float, d_bar: np.ndarray) -> np.ndarray:
+    def _step(self, h: float, d_bar: tuple[float, float, float]
+              ) -> tuple[float, float, float]:
         a = math.exp(-self.gains.k0 * h)
-        self._tau_hat = a * self._tau_hat + (1.0 - a) * d_bar
-        return self._tau_hat.copy()
+        b = 1.0 - a
+        t1, t2, t3 = self._tau_hat
+        self._tau_hat = (a * t1 + b * d_bar[0], a * t2 + b * d_bar[1], a * t3 + b * d_bar[2])
+        return self._tau_hat
 
 
 class FtdoObserver(DisturbanceObserver):
@@ -467,28 +552,30 @@ class FtdoObserver(DisturbanceObserver):
         super().__init__(model, lag_compensation=lag_compensation)
 
     def _reset_state(self) -> None:
-        self._s = np.zeros(3)
-        self._z1 = np.zeros(3)
+        self._s = (0.0, 0.0, 0.0)
+        self._z1 = (0.0, 0.0, 0.0)
 
-    def _step(self, h: float, d_bar: np.ndarray) -> np.ndarray:
+    def _step(self, h: float, d_bar: tuple[float, float, float]
+              ) -> tuple[float, float, float]:
         g = self.gains
         k0 = h * g.lambda0 * math.sqrt(g.L)
         k1 = h * h * g.lambda1 * g.L
-        beta = self._s + h * self._z1 - h * d_bar
-        s_new = np.zeros(3)
-        zeta = np.empty(3)
-        for j in range(3):
-            bj = float(beta[j])
+        gain = k1 / h
+        s_new = [0.0, 0.0, 0.0]
+        z1_new = [0.0, 0.0, 0.0]
+        for j, (sj, zj, dj) in enumerate(zip(self._s, self._z1, d_bar)):
+            bj = sj + h * zj - h * dj               # beta = s + h z1 - h d_bar
             if abs(bj) <= k1:
-                zeta[j] = bj / k1
+                zeta = bj / k1
             else:
                 rest = abs(bj) - k1                 # x^2 + k0 x = rest, x = sqrt(|s|)
                 x = 2.0 * rest / (k0 + math.sqrt(k0 * k0 + 4.0 * rest))
                 s_new[j] = math.copysign(x * x, bj)
-                zeta[j] = math.copysign(1.0, bj)
-        self._s = s_new
-        self._z1 = self._z1 - (k1 / h) * zeta
-        return self._z1.copy()
+                zeta = math.copysign(1.0, bj)
+            z1_new[j] = zj - gain * zeta
+        self._s = (s_new[0], s_new[1], s_new[2])
+        self._z1 = (z1_new[0], z1_new[1], z1_new[2])
+        return self._z1
 
 
 def make_observer(method: ObserverMethod | str, model: Model, gains: Any = None, *,
