@@ -31,8 +31,8 @@ ESTIMATORS = (('tsmo', 'TSMO (31)'), ('ftdo', 'FTDO [37]'), ('ecdo', 'ECDO [36]'
               ('nonlinear', 'nonlinear (30)'))
 
 #: The paper's Table I as extracted from the PDF (reference/xiao2017-seed-paper.txt).
-#: ||t_s||_RMS [s] per estimator; the nine ||e||_R values are printed in three rows of four
-#: (labelled ||e1||_R [N], ||e2||_R [N], ||e3||_R [N m]); which index is vessel and which is
+#: ‖t_s‖_RMS [s] per estimator; the nine ‖e‖_R values are printed in three rows of four
+#: (labelled ‖e1‖_R [N], ‖e2‖_R [N], ‖e3‖_R [N m]); which index is vessel and which is
 #: axis is ambiguous in the extraction: we read row i as vessel i.
 PAPER_TS_RMS = {'tsmo': 6.5, 'ftdo': 6.8, 'ecdo': 105.3, 'nonlinear': 82.6}
 PAPER_E_R = {
@@ -110,15 +110,15 @@ def _table1(results: dict[str, dict[str, Any]], vessels: list[str]) -> list[str]
     def row(label: str, cell: Any) -> None:
         lines.append(f"| {label} | {' | '.join(cell(m) for m, _ in ESTIMATORS)} |")
 
-    row('paper: avg estimation time ||t_s||_RMS [s]', lambda m: f'{PAPER_TS_RMS[m]:g}')
-    row('measured: ||t_s||_RMS, paper definition [s]',
+    row('paper: avg estimation time ‖t_s‖_RMS [s]', lambda m: f'{PAPER_TS_RMS[m]:g}')
+    row('measured: ‖t_s‖_RMS, paper definition [s]',
         lambda m: _fmt_s(results[m]['ts_paper_rms']))
-    row('measured: ||t_s(1e-3 N)||_RMS [s]', lambda m: _fmt_s(results[m]['ts_tol_rms']))
+    row('measured: ‖t_s(1e-3 N)‖_RMS [s]', lambda m: _fmt_s(results[m]['ts_tol_rms']))
     for i, v in enumerate(vessels):
-        row(f'paper: ||e{i + 1}||_R', lambda m, i=i: f'{PAPER_E_R[m][i]:.2e}')
-        row(f'measured: ||e||_R {v}, whole run [N]',
+        row(f'paper: ‖e{i + 1}‖_R', lambda m, i=i: f'{PAPER_E_R[m][i]:.2e}')
+        row(f'measured: ‖e‖_R {v}, whole run [N]',
             lambda m, v=v: f"{results[m]['vessels'][v]['rms_all']:.2e}")
-        row(f'measured: ||e||_R {v}, t >= 10 s [N]',
+        row(f'measured: ‖e‖_R {v}, t >= 10 s [N]',
             lambda m, v=v: _fmt_e(results[m]['vessels'][v]['rms_ss']))
     return lines
 
