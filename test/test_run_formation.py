@@ -155,3 +155,51 @@ def test_killed_node_fails_the_run_with_a_report(tmp_path: Path, ros_domain: int
     assert 'waiting for /vessel_2/odom' in err, err[-3000:]
     assert _wait_gone(tag, 10.0) == []
     assert read_run_bag(tmp_path / 'k').tracks['vessel_2'].stamp_ns.size > 10
+
+
+def test_sigkilled_recorder_leaves_a_bag_that_bag_repair_restores(tmp_path: Path,
+                                                                  ros_domain: int) -> None:
+    from vessel_formation.bag import repair_bag, scan_mcap
+
+    env, tag = _tagged_env(ros_domain)
+    out = tmp_path / 'killed'
+    proc = subprocess.Popen(['bash', str(SCRIPT), str(PAPER), '--duration', '600', '--timeout',
+                             '2', '--out', str(out)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        _wait_progress(ros_domain, proc)
+        deadline = time.monotonic() + 120   # until the recorder has flushed a few chunks
+        while time.monotonic() < deadline and proc.poll() is None and not any(
+                f.stat().st_size > 3_000_000 for f in tmp_path.glob('killed.partial-*/*/*.mcap')):
+            time.sleep(0.2)
+        recorder = [pid for pid in _processes_with(tag)
+                    if b'lib/vessel_formation/recorder' in
+                    (Path('/proc') / str(pid) / 'cmdline').read_bytes()]
+        assert len(recorder) == 1
+        os.kill(recorder[0], signal.SIGKILL)
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0 and 'recorder failed' in err
+    assert not out.exists()                          # the writer never got to close it
+    partial = list(tmp_path.glob('killed.partial-*'))
+    assert len(partial) == 1
+    mcap_file = next(partial[0].rglob('*.mcap'))
+    complete = len(scan_mcap(mcap_file).messages)   # every message written in full
+    repaired = repair_bag(partial[0])
+    assert repaired.out == out                      # the bag the recorder meant to write
+    run = read_run_bag(out)
+    restored = sum(t.stamp_ns.size for t in run.tracks.values())
+    assert restored > 300 and set(run.tracks) == {'vessel_1', 'vessel_2', 'vessel_3'}
+    assert sum(yaml_counts(out).values()) == complete
+    assert sum(n for _, n in repaired.topics.values()) == complete
+    assert _wait_gone(tag, 10.0) == []
+
+
+def yaml_counts(bag: Path) -> dict[str, int]:
+    import yaml
+
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    return {t['topic_metadata']['name']: t['message_count']
+            for t in info['topics_with_message_count']}
