@@ -7,7 +7,8 @@ A node wraps one :class:`~vessel_formation.lockstep.Engine`. It
   ``-p`` overrides them; every parameter is validated at start-up (exit status 2 naming it);
 * subscribes to the engine's inputs and publishes its output on ``/<vessel>/<role>``;
 * waits (wall time) until every output has its expected subscribers and every input a
-  publisher, so nothing published in lock-step can be lost, then starts;
+  matched publisher, announces itself, and starts once every node of the run has
+  (:class:`StartBarrier`), so nothing published in lock-step can be lost;
 * decodes messages, drops and counts the malformed (NaN/inf fields, stamps older than the
   last one) with a warning naming the topic and field, and publishes the counts on
   ``/diagnostics``;
@@ -30,21 +31,21 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from std_msgs.msg import String
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 
+from vessel_formation.dynamics import quaternion_to_yaw, yaw_to_quaternion
 from vessel_formation.errors import ConfigError
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import (Emission, Engine, Key, expected_subscribers,
                                        scenario_engines)
-from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
-from vessel_formation.dynamics import quaternion_to_yaw, yaw_to_quaternion
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, first_non_finite
 from vessel_formation.nodes.messages import WORLD_FRAME, base_frame
+from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
 from vessel_formation.scenario import Scenario, load_scenario
 
 #: Lock-step data QoS: reliable, volatile, keep-last with a deep history. Acknowledgements
@@ -100,7 +101,8 @@ class StartBarrier:
         return self.announced and len(self.seen) >= self.expected
 
     def status(self) -> str:
-        return f'{len(self.seen)} of {self.expected} nodes ready ({", ".join(sorted(self.seen))})'
+        names = ', '.join(sorted(self.seen))
+        return f'{len(self.seen)} of {self.expected} nodes ready ({names})'
 
 
 def run_node_count(scenario: Scenario, recording: bool) -> int:
@@ -374,6 +376,7 @@ class EngineNode(Node):
         self._cpu_ready = time.process_time()
         self._t_ready = self._now()
         self._startup_timer.cancel()          # no more wake-ups at 100 Hz once running
+        self._periodic = [e for e in self._periodic if e[2] != self._startup_check]
         self._t_progress = self._now()
         pending, self._pending = self._pending, []
         self._emit(self.engine.start() + pending)
