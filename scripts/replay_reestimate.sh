@@ -53,14 +53,9 @@ out_abs="$out_dir/$(basename "$out")"
 case $out_abs/ in "$bag_abs"/*) die "$out: is or lies inside the input bag $bag" ;; esac
 case $bag_abs/ in "$out_abs"/*) die "$out: contains the input bag $bag" ;; esac
 
-if [[ -z ${VESSEL_FORMATION_ROOT:-} ]]; then
-  [[ -f $ROOT/install/setup.bash ]] || bash "$ROOT/scripts/setup.sh"
-  # shellcheck source=scripts/env.sh
-  source "$ROOT/scripts/env.sh"
-fi
-export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"   # a run of its own by default
-export PYTHONUNBUFFERED=1
+# shellcheck source=scripts/lib/nodes.sh
+source "$ROOT/scripts/lib/nodes.sh"
+nodes_env "$ROOT"
 
 work="$(mktemp -d "${TMPDIR:-/tmp}/replay_reestimate.XXXXXX")"
 scenario="$work/scenario.yaml"
@@ -74,8 +69,6 @@ mapfile -t vessel_list <<<"$vessels"
 ready=$(( ${#vessel_list[@]} + 2 ))           # the observers, the player and the recorder
 
 NODES_PROG=replay_reestimate NODES_WORK="$work"
-# shellcheck source=scripts/lib/nodes.sh
-source "$ROOT/scripts/lib/nodes.sh"
 nodes_traps
 
 rec_args=(-p "scenario_file:=$scenario" -p "out:=$out" -p "input_timeout_s:=$timeout")

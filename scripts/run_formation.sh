@@ -34,14 +34,9 @@ if [[ -n $out && -e $out && $force != true ]]; then
   die "$out: exists already (use --force to replace it)"
 fi
 
-if [[ -z ${VESSEL_FORMATION_ROOT:-} ]]; then
-  [[ -f $ROOT/install/setup.bash ]] || bash "$ROOT/scripts/setup.sh"
-  # shellcheck source=scripts/env.sh
-  source "$ROOT/scripts/env.sh"
-fi
-export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"   # a run of its own by default
-export PYTHONUNBUFFERED=1
+# shellcheck source=scripts/lib/nodes.sh
+source "$ROOT/scripts/lib/nodes.sh"
+nodes_env "$ROOT"
 
 work="$(mktemp -d "${TMPDIR:-/tmp}/run_formation.XXXXXX")"
 params="$work/params.yaml"
@@ -53,8 +48,6 @@ if ! nodes="$(ros2 run vessel_formation run_plan "$scenario" "${plan_args[@]}")"
 fi
 
 NODES_PROG=run_formation NODES_WORK="$work"
-# shellcheck source=scripts/lib/nodes.sh
-source "$ROOT/scripts/lib/nodes.sh"
 nodes_traps
 
 if [[ -n $out ]]; then

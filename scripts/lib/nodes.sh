@@ -1,10 +1,21 @@
 # shellcheck shell=bash
 # Process handling shared by scripts/run_formation.sh and scripts/replay_reestimate.sh.
-# Source it, set NODES_PROG (message prefix) and NODES_WORK (a temp dir removed at the end),
-# then: nodes_traps; nodes_start NAME COMMAND...; nodes_wait TIMEOUT_S (returns the status).
+# Source it, call nodes_env ROOT, set NODES_PROG (message prefix) and NODES_WORK (a temp dir
+# removed at the end), then: nodes_traps; nodes_start NAME COMMAND...; nodes_wait TIMEOUT_S.
 
 nodes_pids=()
 nodes_names=()
+
+nodes_env() {   # nodes_env ROOT: the project environment, discovery on this machine
+  if [[ -z ${VESSEL_FORMATION_ROOT:-} ]]; then
+    [[ -f $1/install/setup.bash ]] || bash "$1/scripts/setup.sh"
+    # shellcheck source=scripts/env.sh
+    source "$1/scripts/env.sh"
+  fi
+  export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+  export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"   # a run of its own by default
+  export PYTHONUNBUFFERED=1
+}
 
 nodes_stop_all() {   # TERM every node (and the node under each `ros2 run`), wait; KILL leftovers
   local pid alive
