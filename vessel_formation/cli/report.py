@@ -5,6 +5,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from vessel_formation.analysis import run_report
@@ -18,8 +19,13 @@ def build_parser() -> argparse.ArgumentParser:
         description='Per-vessel disturbance-estimation metrics (t_s, the paper\'s t_s, '
                     '||e||_R over the whole run and the steady state, max steady error) and '
                     'the formation-keeping error of a recorded run.')
-    p.add_argument('bag', help='rosbag2 bag directory written by simulate or the node graph')
-    p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
+    p.add_argument('bag', nargs='+',
+                   help='rosbag2 bag directory written by simulate or the node graph (several '
+                        'bags: one report each)')
+    p.add_argument('--json', action='store_true',
+                   help='print one JSON object on stdout (several bags: {"bags": [...]})')
+    p.add_argument('--out', metavar='DIR',
+                   help='also write figures (PNG) and report.md into DIR/<bag name>/')
     p.add_argument('--tol', type=float, metavar='N',
                    help='settling tolerance on ||e|| [N] (default: the scenario\'s, 1e-3)')
     p.add_argument('--ss-start', type=float, metavar='S',
@@ -65,10 +71,36 @@ def print_report(report: dict[str, Any], *, as_json: bool) -> None:
         print(format_table(report))
 
 
+def _out_dirs(bags: Sequence[str], out: str) -> list[Path]:
+    """DIR/<bag name> per bag; a repeated name gets a suffix (_2, _3, ...)."""
+    seen: dict[str, int] = {}
+    dirs = []
+    for bag in bags:
+        name = Path(bag).resolve().name or 'bag'
+        seen[name] = seen.get(name, 0) + 1
+        dirs.append(Path(out) / (name if seen[name] == 1 else f'{name}_{seen[name]}'))
+    return dirs
+
+
 def _main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
-    report = run_report(read_run_bag(args.bag), tol=args.tol, ss_start_s=args.ss_start)
-    print_report(report, as_json=args.json)
+    out_dirs = _out_dirs(args.bag, args.out) if args.out else [None] * len(args.bag)
+    reports = []
+    for bag, out_dir in zip(args.bag, out_dirs):
+        run = read_run_bag(bag)
+        report = run_report(run, tol=args.tol, ss_start_s=args.ss_start)
+        reports.append(report)
+        if out_dir is not None:
+            from vessel_formation.plots import write_bag_report   # matplotlib only if asked
+            md = write_bag_report(run, report, out_dir)
+            print(f'wrote {md} and its figures', file=sys.stderr)
+    if len(reports) == 1:
+        print_report(reports[0], as_json=args.json)
+    elif args.json:
+        json.dump({'bags': reports}, sys.stdout, allow_nan=False, default=float)
+        sys.stdout.write('\n')
+    else:
+        print('\n\n'.join(format_table(r) for r in reports))
     return 0
 
 
