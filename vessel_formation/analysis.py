@@ -12,6 +12,13 @@ from vessel_formation.metrics import (DEFAULT_SS_START_S, DEFAULT_TOL_N, estimat
                                       formation_metrics)
 
 
+def format_metric(x: Any, spec: str) -> str:
+    """A metric for tables: ``spec`` 's' for times (``never`` when None), else errors."""
+    if x is None:
+        return 'never' if spec == 's' else '-'
+    return format(x, '.3f' if spec == 's' else '.3e')
+
+
 def scenario_config(run: RunBag) -> dict[str, Any] | None:
     """The effective scenario recorded in the bag, as plain data (None if absent)."""
     if not run.scenario_yaml:

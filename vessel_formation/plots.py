@@ -34,7 +34,7 @@ matplotlib.use('Agg')   # before pyplot: no display needed, same output everywhe
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from vessel_formation.analysis import scenario_config  # noqa: E402
+from vessel_formation.analysis import format_metric, scenario_config  # noqa: E402
 from vessel_formation.bag import RunBag, VesselTrack  # noqa: E402
 from vessel_formation.metrics import formation_errors  # noqa: E402
 
@@ -328,12 +328,6 @@ def plot_formation(path: Path, run: RunBag, *, ss_start: float) -> str:
     return note
 
 
-def _f(x: Any, spec: str) -> str:
-    if x is None:
-        return 'never' if spec == 's' else '-'
-    return format(x, '.3f' if spec == 's' else '.3e')
-
-
 def markdown_tables(report: Mapping[str, Any]) -> str:
     """The metrics of :func:`run_report` as Markdown tables (the columns ``report`` prints)."""
     lines = [f"Settling tolerance {report['tol_n']:g} N, steady state from "
@@ -342,10 +336,10 @@ def markdown_tables(report: Mapping[str, Any]) -> str:
              '| max_ss N |',
              '|---|---|---:|---:|---:|---:|---:|---:|']
     for name, v in report['vessels'].items():
-        lines.append(f"| {name} | {v['observer']} | {v['rate_hz'] or 0:.1f} "
-                     f"| {_f(v['t_s'], 's')} | {_f(v['t_s_paper'], 's')} "
-                     f"| {_f(v['rms_all'], 'e')} | {_f(v['rms_ss'], 'e')} "
-                     f"| {_f(v['max_ss'], 'e')} |")
+        lines.append(f"| {name} | {v['observer']} | {v['rate_hz'] or 0:.1f} | "
+                     + ' | '.join(format_metric(v[k], 's' if k.startswith('t_s') else 'e')
+                                  for k in ('t_s', 't_s_paper', 'rms_all', 'rms_ss', 'max_ss'))
+                     + ' |')
     form = report.get('formation')
     if form:
         lines += ['', f"Formation (leader {form['leader']}): slot error per follower, steady "

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from vessel_formation.analysis import run_report
+from vessel_formation.analysis import format_metric, run_report
 from vessel_formation.bag import read_run_bag
 from vessel_formation.cli.common import run_main
 
@@ -33,12 +33,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _fmt(x: Any, spec: str) -> str:
-    if x is None:
-        return 'never' if spec == 's' else '-'
-    return format(x, '.3f' if spec == 's' else '.3e')
-
-
 def format_table(report: dict[str, Any]) -> str:
     """Human-readable form of :func:`run_report`'s object."""
     lines = [f"bag: {report['bag']}   (tol {report['tol_n']:g} N, steady state from "
@@ -47,9 +41,11 @@ def format_table(report: dict[str, Any]) -> str:
              f"{'rms_all N':>12}{'rms_ss N':>12}{'max_ss N':>12}"]
     for name, v in report['vessels'].items():
         lines.append(f"{name:<12}{str(v['observer']):<16}{v['rate_hz'] or 0:>8.1f}"
-                     f"{_fmt(v['t_s'], 's'):>10}{_fmt(v['t_s_paper'], 's'):>13}"
-                     f"{_fmt(v['rms_all'], 'e'):>12}{_fmt(v['rms_ss'], 'e'):>12}"
-                     f"{_fmt(v['max_ss'], 'e'):>12}")
+                     f"{format_metric(v['t_s'], 's'):>10}"
+                     f"{format_metric(v['t_s_paper'], 's'):>13}"
+                     f"{format_metric(v['rms_all'], 'e'):>12}"
+                     f"{format_metric(v['rms_ss'], 'e'):>12}"
+                     f"{format_metric(v['max_ss'], 'e'):>12}")
     form = report.get('formation')
     if form:
         lines.append(f"formation (leader {form['leader']}): slot error per follower, steady "
