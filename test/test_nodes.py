@@ -20,11 +20,11 @@ from rclpy.parameter import Parameter  # noqa: E402
 from vessel_formation.graph import ODOM  # noqa: E402
 from vessel_formation.lockstep import ENGINES  # noqa: E402
 from vessel_formation.nodes.base import (DATA_QOS, EXIT_TIMEOUT, StartBarrier,  # noqa: E402
-                                         StartupError, endpoint_gaps)
+                                         StartupError, decode_odometry, decode_wrench,
+                                         endpoint_gaps)
+from vessel_formation.nodes.cdr import OdometryCodec  # noqa: E402
 from vessel_formation.nodes.disturbance_injector import DisturbanceInjectorNode  # noqa: E402
 from vessel_formation.nodes.formation_controller import FormationControllerNode  # noqa: E402
-from vessel_formation.nodes.messages import (OdometryEncoder, decode_odometry,  # noqa: E402
-                                             decode_wrench, stamp_of)
 from vessel_formation.nodes.observer import ObserverNode  # noqa: E402
 from vessel_formation.nodes.vessel_sim import VesselSimNode  # noqa: E402
 from vessel_formation.scenario import load_scenario  # noqa: E402
@@ -56,9 +56,11 @@ class Collector:
     def _sub(self, v: str, role: str, cls: type, decode: Any) -> None:
         store = self.got.setdefault((v, role), {})
 
-        def cb(msg: Any) -> None:
-            store[stamp_of(msg)] = decode(msg)[0]
-        self.subs.append(self.node.create_subscription(cls, f'/{v}/{role}', cb, DATA_QOS))
+        def cb(data: bytes) -> None:
+            stamp, value, _ = decode(data)        # the nodes' own decoders
+            store[stamp] = value
+        self.subs.append(self.node.create_subscription(cls, f'/{v}/{role}', cb, DATA_QOS,
+                                                       raw=True))
 
     def series(self, v: str, role: str) -> list[Any]:
         store = self.got[(v, role)]
@@ -189,12 +191,10 @@ def test_nan_and_stale_messages_are_dropped_and_counted(graph, ros_context) -> N
     bad = rclpy.create_node('hostile', context=ros_context)
     pub = bad.create_publisher(Odometry, '/vessel_3/odom', DATA_QOS)
     ex.add_node(bad)
-    enc = OdometryEncoder('vessel_3')
+    enc = OdometryCodec('map', 'vessel_3/base_link').encode
     assert spin_until(ex, lambda: obs.engine.k >= 10, 30.0)
-    msg = enc(obs.engine.clock.stamp(obs.engine.k + 50), np.zeros(3), np.array([np.nan, 0, 0]))
-    pub.publish(msg)
-    stale = enc(0, np.zeros(3), np.zeros(3))
-    pub.publish(stale)
+    pub.publish(enc(obs.engine.clock.stamp(obs.engine.k + 50), 0, 0, 0, 1, np.nan, 0, 0))
+    pub.publish(enc(0, 0, 0, 0, 1, 0, 0, 0))              # stale
     assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
     assert all(n.exit_code == 0 for n in nodes)
     assert obs.rejected.get('/vessel_3/odom: non-finite twist.twist.linear.x') == 1

@@ -173,11 +173,8 @@ def _main(argv: list[str]) -> int:
                         quiet=args.quiet or samples < PROGRESS_MIN_SAMPLES)
     tracks = reestimate_run(run, plan, progress=progress, jobs=args.jobs)
     written = write_run_bag(out, tracks, scenario_yaml=plan.scenario_yaml, force=args.force)
-    try:
-        report = run_report(read_run_bag(written))
-    except BagError as err:           # e.g. truth recorded at other stamps than the odometry
-        print(f'warning: {err}; estimation metrics left null', file=sys.stderr)
-        report = run_report(read_run_bag(written, roles=('odom', 'disturbance_estimate')))
+    # truth on other stamps than the estimates is compared where both exist (run_report)
+    report = run_report(read_run_bag(written))
     if not args.quiet:
         print(f'wrote {written} ({len(tracks)} vessels, {samples} estimates)',
               file=sys.stderr)

@@ -42,7 +42,7 @@ from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
-from vessel_formation.bag import WRENCH_FIELDS, read_run_bag
+from vessel_formation.bag import WORLD_FRAME, WRENCH_FIELDS, base_frame, read_run_bag
 from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, VesselFormationError
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_TRUE, ODOM
@@ -50,7 +50,6 @@ from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, MODES,
                                          StartupError, declare, declare_positive,
                                          endpoint_gaps)
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, stamp_ns
-from vessel_formation.nodes.messages import WORLD_FRAME, base_frame
 from vessel_formation.nodes.runner import run_node
 
 PLAY_ROLES = (ODOM, CONTROL_WRENCH, DISTURBANCE_TRUE)

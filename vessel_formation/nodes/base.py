@@ -38,13 +38,13 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
+from vessel_formation.bag import WORLD_FRAME, base_frame
 from vessel_formation.dynamics import quaternion_to_yaw, yaw_to_quaternion
 from vessel_formation.errors import ConfigError
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import (Emission, Engine, Key, expected_subscribers,
                                        scenario_engines)
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, first_non_finite
-from vessel_formation.nodes.messages import WORLD_FRAME, base_frame
 from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
 from vessel_formation.scenario import Scenario, load_scenario
 

@@ -10,11 +10,11 @@ from dataclasses import replace
 from typing import Any
 
 from rclpy.qos import QoSProfile
+from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from vessel_formation.lockstep import Emission, SimEngine
 from vessel_formation.nodes.base import EngineNode, StartupError
-from vessel_formation.nodes.messages import clock_msg
 from vessel_formation.nodes.runner import run_node
 from vessel_formation.scenario import Scenario
 
@@ -38,7 +38,8 @@ class VesselSimNode(EngineNode):
     def publish(self, em: Emission) -> None:
         super().publish(em)
         if self.clock_pub is not None:
-            self.clock_pub.publish(clock_msg(em.stamp_ns))
+            sec, nanosec = divmod(em.stamp_ns, 1_000_000_000)
+            self.clock_pub.publish(ClockMsg(clock=Time(sec=sec, nanosec=nanosec)))
 
 
 def main(args: Any = None) -> int:
