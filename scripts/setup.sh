@@ -12,6 +12,11 @@ ROS_SETUP=/opt/ros/jazzy/setup.bash
 log() { printf '[setup] %s\n' "$*" >&2; }
 die() { log "ERROR: $*"; exit 1; }
 
+# One set-up at a time per checkout (parallel test runs and scripts share .venv and install/).
+mkdir -p "$ROOT/build"
+exec 9>"$ROOT/build/.setup.lock"
+flock 9
+
 # requirements.txt is a `pip freeze`: it also lists the egg-info pseudo-distributions that the
 # ros-* wheels ship inside them (rclpy==7.1.5, action_msgs==2.0.3, ...), which no index has,
 # so `pip install -r requirements.txt` cannot work. Install the top-level requirements.in with
