@@ -20,6 +20,7 @@ import numpy as np
 
 from vessel_formation.control import FormationController
 from vessel_formation.dynamics import rk4_step
+from vessel_formation.faults import VelocityNoise
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
 from vessel_formation.models import VesselModel
 from vessel_formation.observers import make_observer
@@ -224,13 +225,17 @@ class Engine:
 
 class SimEngine(Engine):
     """Vessel simulator: odometry at t_k; integrates [t_k, t_k+1] once the command stamped t_k
-    and the disturbance samples at t_k and t_k+1 are in (first-order hold of tau_d)."""
+    and the disturbance samples at t_k and t_k+1 are in (first-order hold of tau_d). With
+    ``faults.velocity_noise_std`` the published nu carries seeded sensor noise (the state
+    integrated stays exact)."""
 
     role = 'vessel_sim'
 
     def __init__(self, scenario: Scenario, vessel: str, *, realtime: bool = False) -> None:
         spec = scenario.vessels[vessel]
         self.sim = VesselSimulator(spec.model, spec.eta0, spec.nu0, scenario.substeps)
+        #: sensor noise on the published nu (faults.velocity_noise_std); None: exact
+        self.noise = VelocityNoise(scenario.faults, vessel) if scenario.faults.noisy else None
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
@@ -279,8 +284,8 @@ class SimEngine(Engine):
                 tau, d0, d1 = ctrl.get(s0), dist.get(s0), dist.get(s1)
             t0 = stamp_to_s(s0)
             self.sim.advance(t0, stamp_to_s(s1) - t0, tau, d0, d1)
-        return [Emission(self.output_key(), self.clock.stamp(k),
-                         (self.sim.eta.copy(), self.sim.nu.copy()))]
+        nu = self.sim.nu.copy() if self.noise is None else self.noise(self.sim.nu)
+        return [Emission(self.output_key(), self.clock.stamp(k), (self.sim.eta.copy(), nu))]
 
 
 class InjectorEngine(Engine):

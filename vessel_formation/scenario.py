@@ -1,7 +1,8 @@
 """Scenario files: load and validate into typed objects (one source of truth for every node).
 
 A scenario is YAML (``yaml.safe_load`` only) with the top-level sections ``scenario``,
-``reference``, ``controller``, ``observers``, ``graph`` and ``vessels``; see
+``reference``, ``controller``, ``observers``, ``graph``, ``vessels`` and optionally ``faults``
+(:mod:`vessel_formation.faults`); see
 ``config/paper_formation.yaml`` for the documented example. Every error names the file, the
 dotted field and the value; nothing is run before the whole file has validated.
 """
@@ -21,6 +22,7 @@ from vessel_formation.control import (LineReference, PidGains, pid_gains_from_co
                                       reference_from_config)
 from vessel_formation.disturbances import Disturbance, disturbance_from_config, sup_norm
 from vessel_formation.errors import ConfigError
+from vessel_formation.faults import Faults, faults_from_config
 from vessel_formation.graph import CommGraph, graph_from_config
 from vessel_formation.models import VesselModel, model_from_config, model_to_config
 from vessel_formation.observers import (OBSERVER_NAMES, ObserverMethod, TsmoGains,
@@ -65,6 +67,7 @@ class Scenario:
     vessels: Mapping[str, VesselSpec]
     observer_gains: Mapping[ObserverMethod, Any]
     default_observer: ObserverMethod
+    faults: Faults = field(default_factory=Faults)
     warnings: tuple[str, ...] = field(default=())
 
     @property
@@ -84,11 +87,23 @@ class Scenario:
     def with_overrides(self, *, duration_s: float | None = None, rate_hz: float | None = None,
                        observer: str | None = None, gains: Mapping[str, Any] | None = None,
                        feedforward: bool | None = None,
-                       lag_compensation: bool | None = None) -> Scenario:
-        """A copy with run settings changed (as ``simulate --duration/--rate/--observer``)."""
+                       lag_compensation: bool | None = None,
+                       velocity_noise_std: Any = None) -> Scenario:
+        """A copy with run settings changed (as ``simulate --duration/--rate/--observer``);
+        ``velocity_noise_std`` [m/s, m/s, rad/s] replaces ``faults.velocity_noise_std``."""
         out = self
+        if velocity_noise_std is not None:
+            std = as_vector(velocity_noise_std, '--velocity-noise')
+            if np.any(std < 0):
+                raise ConfigError('--velocity-noise', 'must be >= 0 on every axis',
+                                  value=std.tolist())
+            out = replace(out, faults=replace(out.faults, velocity_noise_std=std))
         if duration_s is not None:
             out = replace(out, duration_s=_duration(duration_s, '--duration'))
+            kills = [k for k in out.faults.kill if k.at_s > out.duration_s]
+            if kills:
+                raise ConfigError('--duration', f'shorter than faults.kill at_s = '
+                                  f'{kills[0].at_s:g} s of {kills[0].node}', value=duration_s)
             out = replace(out, vessels={  # a sampled bound must cover the new duration
                 name: spec if spec.bound_given else replace(
                     spec, disturbance_bound=sup_norm(spec.disturbance, out.duration_s))
@@ -135,6 +150,7 @@ class Scenario:
                     'disturbance_bound': s.disturbance_bound,
                     'observer': {'method': s.observer.value, **gains_to_config(s.gains)},
                 } for name, s in self.vessels.items()},
+            **({'faults': self.faults.to_config()} if self.faults.active else {}),
         }
 
     def to_yaml(self) -> str:
@@ -229,7 +245,7 @@ def scenario_from_config(cfg: Any, *, source: str | None = None) -> Scenario:
 def _scenario_from_config(cfg: Any, source: str | None) -> Scenario:
     cfg = as_mapping(cfg, '(top level)')
     check_keys(cfg, '', required=('scenario', 'reference', 'controller', 'graph', 'vessels'),
-               optional=('observers',))
+               optional=('observers', 'faults'))
     run = as_mapping(cfg['scenario'], 'scenario')
     check_keys(run, 'scenario', required=('name', 'duration_s', 'rate_hz'),
                optional=('substeps', 'lag_compensation', 'metrics'))
@@ -261,6 +277,7 @@ def _scenario_from_config(cfg: Any, source: str | None) -> Scenario:
         vessels=vessels,
         observer_gains=observer_gains,
         default_observer=default_obs,
+        faults=faults_from_config(cfg.get('faults', {}), vessels, duration_s),
     )
     return replace(scenario, warnings=tuple(_ke2_warnings(vessels)))
 
