@@ -20,6 +20,7 @@ EXECUTABLES = {
     'bag_repair': 'vessel_formation.cli.bag_repair:main',
     'bag_player': 'vessel_formation.nodes.bag_player:main',
     'bench': 'vessel_formation.cli.bench:main',
+    'generate': 'vessel_formation.cli.generate:main',
 }
 
 setup(
@@ -31,6 +32,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + PACKAGE + '/config/models', sorted(glob('config/models/*.yaml'))),
+        ('share/' + PACKAGE + '/config/generated', sorted(glob('config/generated/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

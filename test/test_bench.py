@@ -1,0 +1,91 @@
+"""The benchmark suite: a tiny smoke run of every part, and its pure helpers."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+
+from vessel_formation.cli import bench
+
+
+def test_scaling_finds_linear_growth_and_the_bend() -> None:
+    def rows(us_per_unit: dict[int, float]) -> list[dict]:
+        # ring: E = 2N - 2, so N + E = 3N - 2
+        return [{'n': n, 'edges': 2 * n - 2, 'mode': 'm',
+                 'steps_per_s': 1e6 / (u * (3 * n - 2))} for n, u in us_per_unit.items()]
+
+    linear = bench.scaling(rows({3: 100.0, 6: 104.0, 12: 110.0, 24: 120.0}))['m']
+    assert linear['bends_at_n'] is None
+    assert linear['relative_to_smallest_n'][-1] == pytest.approx(1.2)
+    assert 'no worse than linearly' in linear['statement']
+    bent = bench.scaling(rows({3: 100.0, 6: 110.0, 12: 160.0, 24: 300.0}))['m']
+    assert bent['bends_at_n'] == 12
+    assert 'bends at N = 12' in bent['statement']
+    assert bench.scaling([]) == {}
+
+
+def test_process_memory_sees_the_children_and_their_labels() -> None:
+    child = subprocess.Popen([sys.executable, '-c', 'import time; x = bytearray(30 << 20); '
+                              'time.sleep(30)'])
+    try:
+        mem = bench.ProcessMemory(child.pid)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            mem.sample()
+            if mem.peak_kb.get(child.pid, 0) > 30 * 1024:
+                break
+            time.sleep(0.05)
+        assert mem.peak_kb[child.pid] > 30 * 1024         # the 30 MB buffer is resident
+        assert mem.pss_peak_kb > 30 * 1024
+    finally:
+        child.kill()
+        child.wait()
+    assert bench._label(['/v/bin/python3', '/i/lib/vessel_formation/observer', '--ros-args']) \
+        == 'observer'
+    assert bench._label(['/v/bin/python3', '/s/fallback/ros2', 'run', 'vessel_formation',
+                         'observer']) == bench.WRAPPER
+
+
+def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
+    """N = 3 for half a simulated second in every mode; JSON keys present, numbers > 0."""
+    code = bench.main(['--domain', str(ros_domain), '--repeat', '1', '--pairs', '50',
+                       '--skip-paper', '--n', '3', '--graph-duration', '0.5',
+                       '--reestimate-duration', '1', '--mem-interval', '0.2', '--json'])
+    out = capsys.readouterr()
+    assert code == 0, out.err[-2000:]
+    result = json.loads(out.out)
+    assert result['dds_round_trips_per_s'] > 0
+    assert result['pair_cpu_us_per_delivery']['lean'] > 0
+    rows = {r['mode']: r for r in result['node_graph']}
+    assert set(rows) == {'in_process', 'in_process_rclpy', 'multi_process'}
+    for mode, row in rows.items():
+        assert row['n'] == 3 and row['edges'] == 4, row
+        assert row['steps'] == 50
+        assert row['steps_per_s'] > 0 and row['real_time_factor'] > 0, row
+        assert row['real_time_factor'] == pytest.approx(row['steps_per_s'] / 100.0)
+    assert rows['multi_process']['deliveries_per_step'] == rows['in_process_rclpy'][
+        'deliveries_per_step'] > 0
+    core = result['core_step_us_per_vessel']
+    assert core['n'] == 3 and core['us']['total'] > 0
+    assert core['us']['total'] == pytest.approx(sum(
+        v for k, v in core['us'].items() if k != 'total'))
+    mem = result['peak_memory_per_node_mb']
+    assert {'vessel_sim', 'observer', 'formation_controller', 'disturbance_injector',
+            'recorder'} <= set(mem)
+    assert all(v > 1.0 for v in mem.values())
+    assert rows['multi_process']['memory']['per_executable']['vessel_sim']['processes'] == 3
+    assert result['reestimate']['command_x_real_time'] > 0
+    assert result['reestimate']['estimate_messages_per_s'] > 0
+    assert set(result['scaling']) == set(rows)
+    assert 'N-vessel sweep' in out.err                     # the table goes to stderr
+
+
+def test_bench_rejects_bad_lists(capsys) -> None:
+    with pytest.raises(SystemExit):
+        bench.main(['--n', '3,x'])
+    with pytest.raises(SystemExit):
+        bench.main(['--modes', 'in_process,threads'])
+    assert 'modes are' in capsys.readouterr().err
