@@ -198,7 +198,7 @@ def test_nan_and_stale_messages_are_dropped_and_counted(graph, ros_context) -> N
     assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
     assert all(n.exit_code == 0 for n in nodes)
     assert obs.rejected.get('/vessel_3/odom: non-finite twist.twist.linear.x') == 1
-    assert obs.rejected.get('/vessel_3/odom: stamp older than the last one', 0) \
+    assert obs.rejected.get('/vessel_3/odom: stamp of a step already taken', 0) \
         + obs.rejected.get('/vessel_3/odom: duplicate stamp', 0) >= 1
     # the state was not corrupted: the estimates equal the undisturbed in-process run
     ref = run_scenario(load_scenario(PAPER).with_overrides(duration_s=1.0))

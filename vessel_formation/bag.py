@@ -39,7 +39,13 @@ killed leaves the partial directory: :func:`repair_bag` (``bag_repair``) turns i
 proper bag with every complete message.
 
 Every MCAP channel carries the metadata ``offered_qos_profiles`` and ``topic_type_hash`` (the
-RIHS01 type hash rosbag2's own MCAP reader looks for; rosbags alone writes only the first).
+RIHS01 type hash rosbag2's own MCAP reader looks for; rosbags alone writes only the first),
+and every chunk its CRC-32 (rosbags alone writes 0, "none"), so a corrupt chunk is an error.
+
+Hostile bags: :func:`read_run_bag` refuses a ``metadata.yaml`` that is oversized or unsafe
+YAML or whose ``relative_file_paths`` lead outside the bag directory, a chunk whose CRC does
+not match, and a recorded scenario that is unsafe YAML or names model files; always with a
+:class:`BagError` naming the file.
 
 Reading: rosbags' reader and deserializer are the reference. For the project's topics the
 reader takes a fast path with the same result: it locates the messages through the MCAP
@@ -63,6 +69,7 @@ import os
 import re
 import shutil
 import struct
+import zlib
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from contextlib import suppress
 from dataclasses import dataclass, field
@@ -129,6 +136,9 @@ _TOPIC_RE = re.compile(r'/([A-Za-z][A-Za-z0-9_]*)/(' + '|'.join(ROLES) + r')')
 _NS = 1_000_000_000
 _MAX_STAMP_NS = 2**31 * _NS  # builtin_interfaces/Time.sec is int32
 _INFINITE = QosTime(9223372036, 854775807)  # rmw's "infinite" duration, as rosbag2 writes it
+#: Largest metadata.yaml and recorded scenario read [bytes]: a recorded scenario holds every
+#: model inline, so it is larger than the (at most 1 MiB) scenario file it came from.
+MAX_BAG_YAML_BYTES = 8 << 20
 
 
 class QosPreset(str, Enum):
@@ -360,6 +370,7 @@ def _remove(path: Path) -> None:
 
 _MESSAGE_RECORD = struct.Struct('<BQHIQQ')  # opcode, length, channel, sequence, log, publish
 _CHUNK_LIMIT = 2**20                            # rosbags' chunk size [bytes of records]
+_CHUNK_CRC_AT = 9 + 24                          # record header, 3 x uint64, then the CRC
 
 
 class _McapStorage(_rosbags_mcap.McapWriter):
@@ -405,6 +416,18 @@ class _McapStorage(_rosbags_mcap.McapWriter):
         bio.write(data)
         if bio.tell() > _CHUNK_LIMIT:
             self.close_chunk()
+
+    def close_chunk(self) -> None:
+        """rosbags' chunk, with its ``uncompressed_crc`` filled in (rosbags writes 0, "no
+        checksum"): readers (rosbags, the mcap libraries, rosbag2) then detect a corrupt chunk
+        instead of returning flipped bytes as data."""
+        crc = zlib.crc32(self.chunk.bio.getbuffer())
+        start = self.bio.tell()
+        super().close_chunk()
+        end = self.bio.tell()
+        self.bio.seek(start + _CHUNK_CRC_AT)
+        self.bio.write(struct.pack('<I', crc))
+        self.bio.seek(end)
 
 
 class BagStreamWriter:
@@ -776,8 +799,9 @@ def _decode(payloads: _Payloads, msgtype: str) -> tuple[np.ndarray, np.ndarray]:
 
 # Raw messages. The reference is rosbags' reader; the fast path locates the messages of the
 # one MCAP file of a bag through the message index records that follow each (uncompressed)
-# chunk, checks every indexed record, and declines (None) whenever anything is unusual, so
-# the reference handles it.
+# chunk, checks every indexed record and each chunk's CRC (when the writer stored one), and
+# declines (None) whenever anything is unusual, so the reference handles it (and rosbags
+# raises on a CRC mismatch: a flipped byte never becomes a silently different number).
 
 _MAGIC = b'\x89MCAP0\r\n'
 _RECORD = struct.Struct('<BQ')              # opcode, body length
@@ -817,6 +841,9 @@ def _scan_payloads(reader: Reader, wanted: Mapping[str, str],
                 chunk = (body + 40, body + 40 + rlen)
                 if chunk[1] > nxt:
                     return None
+                crc = _CHUNK_HEAD.unpack_from(data, body)[3]
+                if crc and zlib.crc32(memoryview(data)[chunk[0]:chunk[1]]) != crc:
+                    return None                       # corrupt: rosbags' reader names it
             elif op == 0x07:                          # message index of the last chunk
                 cid, nbytes = struct.unpack_from('<HI', data, body)
                 if chunk is None or nbytes % 16 or body + 6 + nbytes > nxt:
@@ -1023,15 +1050,77 @@ def read_run_bag(path: str | os.PathLike[str], *,
     if not (path / 'metadata.yaml').is_file():
         hint = f'; {_repair_hint(path)}' if any(path.rglob('*.mcap')) else ''
         raise BagError(f'{path}: not a bag directory (no metadata.yaml){hint}')
+    _check_metadata(path)
     try:
         with Reader(path) as reader:
-            return _read(reader, path, topics, wanted_roles)
+            run = _read(reader, path, topics, wanted_roles)
     except VesselFormationError:
         raise
     except (ReaderError, SerdeError, OSError, struct.error, EOFError, ValueError, KeyError,
-            IndexError, TypeError, AssertionError) as err:
+            IndexError, TypeError, AssertionError, RecursionError) as err:
         raise BagError(f'{path}: cannot read bag: {type(err).__name__}: {err} '
                        f'(truncated or corrupt? {_repair_hint(path)})') from err
+    if run.scenario_yaml is not None:
+        _check_recorded_scenario(path, run.scenario_yaml)
+    return run
+
+
+def _check_metadata(path: Path) -> None:
+    """Refuse a hostile ``metadata.yaml`` before rosbags parses it: larger than
+    ``validate.MAX_YAML_BYTES``, not safe YAML (alias bombs, deep nesting), or storage files
+    (``relative_file_paths``) that are not plain file names of regular files inside the bag
+    directory (``../../etc/passwd``, absolute paths, symbolic links leading out)."""
+    from vessel_formation.validate import load_yaml_text, read_text_file
+
+    meta_path = path / 'metadata.yaml'
+    try:
+        text = read_text_file(meta_path, what='metadata.yaml', max_bytes=MAX_BAG_YAML_BYTES)
+        meta = load_yaml_text(text, source=str(meta_path), what='metadata.yaml',
+                              max_bytes=MAX_BAG_YAML_BYTES)
+    except ConfigError as err:
+        raise BagError(f'{err} ({_repair_hint(path)})') from err
+    info = meta.get('rosbag2_bagfile_information') if isinstance(meta, Mapping) else None
+    if not isinstance(info, Mapping):
+        raise BagError(f'{meta_path}: no rosbag2_bagfile_information mapping '
+                       f'({_repair_hint(path)})')
+    files = info.get('relative_file_paths')
+    if not isinstance(files, list) or not files:
+        raise BagError(f'{meta_path}: relative_file_paths must be a non-empty list of file '
+                       f'names (got {type(files).__name__})')
+    root = path.resolve()
+    for k, name in enumerate(files):
+        where = f'{meta_path}: relative_file_paths[{k}]'
+        if not isinstance(name, str) or not name or Path(name).name != name \
+                or name in ('.', '..'):
+            raise BagError(f'{where} = {name!r}: must be the name of a file in the bag '
+                           'directory (no directories, no absolute paths)')
+        target = path / name
+        if not target.resolve().is_relative_to(root):
+            raise BagError(f'{where} = {name!r}: leads outside the bag directory (to '
+                           f'{target.resolve()})')
+        if not target.is_file():
+            raise BagError(f'{where} = {name!r}: no such storage file in {path} '
+                           f'({_repair_hint(path)})')
+
+
+def _check_recorded_scenario(path: Path, text: str) -> None:
+    """A recorded scenario must be safe YAML and self-contained: model ``file:`` references
+    would make readers of the bag open files of this machine (``Scenario.to_config`` always
+    records models inline)."""
+    from vessel_formation.validate import load_yaml_text
+
+    try:
+        cfg = load_yaml_text(text, source=f'{path} (recorded scenario)',
+                             max_bytes=MAX_BAG_YAML_BYTES)
+    except ConfigError as err:
+        raise BagError(str(err)) from err
+    vessels = cfg.get('vessels') if isinstance(cfg, Mapping) else None
+    for name, vcfg in (vessels.items() if isinstance(vessels, Mapping) else ()):
+        model = vcfg.get('model') if isinstance(vcfg, Mapping) else None
+        if isinstance(model, Mapping) and 'file' in model:
+            raise BagError(f'{path} (recorded scenario): vessels.{name}.model.file: a '
+                           'recorded scenario must carry its models inline, not name files '
+                           f'(got {str(model["file"])[:80]!r})')
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1151,6 +1240,27 @@ def _scan_chunk(scan: McapScan, view: memoryview, pos: int, end: int) -> None:
                   where=f'{where} (cut short)')
 
 
+def _scan_summary(scan: McapScan, view: memoryview, pos: int) -> None:
+    """Schemas and channels of the summary section that the data section did not yield (they
+    were in a chunk that is corrupt): the messages of the intact chunks keep their topics."""
+    known_schemas, known_channels = set(scan.schemas), set(scan.channels)
+    while pos + 9 <= scan.size:
+        op, length = _RECORD.unpack_from(view, pos)
+        nxt = pos + 9 + length
+        if op == 0x02 or nxt > scan.size:         # footer, or a cut-short summary
+            return
+        if op in (0x03, 0x04):
+            probe = McapScan(path=scan.path, size=scan.size)
+            _scan_records(probe, view, pos, nxt, base=0, where='summary')
+            for sid, schema in probe.schemas.items():
+                if sid not in known_schemas:
+                    scan.schemas[sid] = schema
+            for cid, channel in probe.channels.items():
+                if cid not in known_channels:
+                    scan.channels[cid] = channel
+        pos = nxt
+
+
 def scan_mcap(path: str | os.PathLike[str]) -> McapScan:
     """Read every complete record of an MCAP file, with or without its summary and footer.
 
@@ -1196,8 +1306,9 @@ def scan_mcap(path: str | os.PathLike[str]) -> McapScan:
                 meta = Metadata.read(_mcap_stream(view[pos + 9:nxt]))
                 if meta.name == 'rosbag2':
                     scan.rosbag2_metadata = meta.metadata.get('serialized_metadata')
-        elif op == 0x0F:                          # data end: the summary repeats what we have
+        elif op == 0x0F:                          # data end: the summary follows
             scan.complete = True
+            _scan_summary(scan, view, nxt)
             break
         elif op == 0x02:
             scan.complete = True
@@ -1251,6 +1362,11 @@ def unfinished_storage(src: str | os.PathLike[str]) -> tuple[list[Path], Path, P
                                '<bag>.partial-<pid> directory or an .mcap file)')
             bagdir = subs[0]
             files = sorted(bagdir.glob('*.mcap'), key=_natural_key)
+    if not src.is_file():                         # found by globbing: must live there
+        for f in files:
+            if not f.is_file() or not f.resolve().is_relative_to(bagdir.resolve()):
+                raise BagError(f'{f}: leads outside the bag directory {bagdir} (to '
+                               f'{f.resolve()}) or is not a regular file; refusing it')
     m = _PARTIAL_RE.fullmatch(bagdir.parent.name)
     intended = None
     if m and m.group('name') == bagdir.name:      # <bag>.partial-<pid>/<bag>/

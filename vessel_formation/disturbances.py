@@ -28,12 +28,20 @@ import numpy as np
 
 from vessel_formation.errors import ConfigError
 from vessel_formation.validate import (as_float, as_int, as_mapping, as_str, as_vector,
-                                       check_keys)
+                                       check_keys, shown)
 
 Vec3 = tuple[float, float, float]
 
 _SAMPLE_CHUNK = 4096
 _TWO_PI = 2.0 * math.pi
+
+#: Most sine terms per axis of a ``sum_of_sines``: every term costs a ``sin`` per axis and
+#: sample, so a hostile 10^6-term file would stall the injector (and :func:`sup_norm`).
+MAX_SINE_TERMS = 1000
+#: Most components per axis of a ``random`` disturbance (memory and time as above).
+MAX_RANDOM_COMPONENTS = 1024
+#: Most terms of a ``sum``.
+MAX_SUM_TERMS = 64
 
 
 def _vec3(value: Any, field_name: str) -> Vec3:
@@ -171,10 +179,11 @@ class SumOfSinesDisturbance:
         check_keys(cfg, field, required=('type', 'axes'))
         axes_cfg = cfg['axes']
         if not isinstance(axes_cfg, (list, tuple)):
-            raise ConfigError(f'{field}.axes', 'must be a list of 3 axes', value=axes_cfg)
+            raise ConfigError(f'{field}.axes', 'must be a list of 3 axes',
+                              value=shown(axes_cfg))
         if len(axes_cfg) != 3:
             raise ConfigError(f'{field}.axes', 'must have 3 axes (surge, sway, yaw)',
-                              value=axes_cfg)
+                              value=shown(axes_cfg))
         axes = []
         for i, axis_cfg in enumerate(axes_cfg):
             afield = f'{field}.axes[{i}]'
@@ -184,7 +193,10 @@ class SumOfSinesDisturbance:
             terms_cfg = axis_cfg.get('terms', [])
             if not isinstance(terms_cfg, (list, tuple)):
                 raise ConfigError(f'{afield}.terms', 'must be a list of terms',
-                                  value=terms_cfg)
+                                  value=shown(terms_cfg))
+            if len(terms_cfg) > MAX_SINE_TERMS:
+                raise ConfigError(f'{afield}.terms', f'at most {MAX_SINE_TERMS} terms per '
+                                  'axis', value=len(terms_cfg))
             terms = []
             for k, term_cfg in enumerate(terms_cfg):
                 tfield = f'{afield}.terms[{k}]'
@@ -193,7 +205,7 @@ class SumOfSinesDisturbance:
                            optional=('phase_rad', 'phase_deg'))
                 if ('phase_rad' in term_cfg) == ('phase_deg' in term_cfg):
                     raise ConfigError(tfield, 'give exactly one of phase_rad, phase_deg',
-                                      value=dict(term_cfg))
+                                      value=shown(dict(term_cfg)))
                 if 'phase_rad' in term_cfg:
                     phase = as_float(term_cfg['phase_rad'], f'{tfield}.phase_rad')
                 else:
@@ -358,7 +370,7 @@ class RandomDisturbance:
                                       strict_min=True),
                    mean=_vec3(cfg.get('mean', [0.0, 0.0, 0.0]), f'{field}.mean'),
                    components=as_int(cfg.get('components', 32), f'{field}.components',
-                                     min_value=1))
+                                     min_value=1, max_value=MAX_RANDOM_COMPONENTS))
 
 
 @dataclass(frozen=True)
@@ -397,7 +409,10 @@ class SumDisturbance:
         terms_cfg = cfg['terms']
         if not isinstance(terms_cfg, (list, tuple)) or not terms_cfg:
             raise ConfigError(f'{field}.terms', 'must be a non-empty list of disturbances',
-                              value=terms_cfg)
+                              value=shown(terms_cfg))
+        if len(terms_cfg) > MAX_SUM_TERMS:
+            raise ConfigError(f'{field}.terms', f'at most {MAX_SUM_TERMS} terms',
+                              value=len(terms_cfg))
         return cls(tuple(disturbance_from_config(c, field=f'{field}.terms[{k}]')
                          for k, c in enumerate(terms_cfg)))
 

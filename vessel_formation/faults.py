@@ -19,8 +19,9 @@ A scenario file may add::
   (observer, controllers, recorder) sees the noisy odometry, as on a real vessel.
 * Message faults act at the publisher of a topic (:class:`LinkFaults`): a message is lost
   with probability ``drop``, sent twice with probability ``duplicate``, held back and sent
-  after the next one with probability ``reorder``, and sent ``delay_s + U(0, jitter_s)``
-  simulated seconds late. Lock-step runs wait for every message, so ``drop`` needs
+  after the next one with probability ``reorder`` (or after ``REORDER_HOLD_S`` of wall time
+  if no next one comes: in lock-step the next one waits for this one), and sent
+  ``delay_s + U(0, jitter_s)`` simulated seconds late (lock-step: wall seconds). Lock-step runs wait for every message, so ``drop`` needs
   real-time mode (checked by ``run_plan``); duplicates, reordering and delays are harmless
   there (inputs are matched by stamp) and only cost time.
 * ``kill`` ends a graph node abruptly mid-run: in lock-step the others stop with a clear
@@ -49,6 +50,8 @@ KILLABLE_ROLES = ('vessel_sim', 'disturbance_injector', 'observer', 'formation_c
 TOPIC_ROLES = (ODOM, CONTROL_WRENCH, DISTURBANCE_TRUE, DISTURBANCE_ESTIMATE)
 #: default real-time hold of a stale command [s, simulated time]
 HOLD_TIMEOUT_S = 0.5
+#: a reordered (held back) message goes out at the latest this long after it was due [s, wall]
+REORDER_HOLD_S = 0.05
 #: upper bound on an injected delay [s]: longer would only hide a configuration mistake
 MAX_DELAY_S = 60.0
 
@@ -68,6 +71,11 @@ class LinkFaults:
     @property
     def delays(self) -> bool:
         return self.delay_s > 0.0 or self.jitter_s > 0.0
+
+    @property
+    def timed(self) -> bool:
+        """True when the publisher needs a timer (delayed or held-back messages)."""
+        return self.delays or self.reorder > 0.0
 
     def to_config(self) -> dict[str, float]:
         return {k: getattr(self, k) for k in ('drop', 'duplicate', 'reorder', 'delay_s',
@@ -112,6 +120,16 @@ class Faults:
             if fnmatch.fnmatchcase(topic, pattern):
                 return faults
         return None
+
+    def check_lockstep(self, source: str | None = None) -> None:
+        """Refuse message loss in a lock-step run: it waits for every message and would
+        stop at the first lost one (ConfigError naming the pattern)."""
+        for pattern, spec in self.topics:
+            if spec.drop > 0:
+                raise ConfigError(f'faults.topics.{pattern}.drop', 'message loss needs '
+                                  'real-time mode (a lock-step run waits for every message '
+                                  'and would stop at the first lost one)', value=spec.drop,
+                                  source=source)
 
     def kill_time_s(self, node: str) -> float | None:
         """When node ``/<vessel>/<role>`` is to die [s], or None."""
@@ -251,9 +269,12 @@ class FaultyLink(Generic[P]):
             return out[1:]                          # sent later (its duplicate, if any, now)
         return out
 
+    @property
+    def holding(self) -> bool:
+        return self._held is not None
+
     def flush(self) -> list[tuple[float, P]]:
-        """What is still held back (at the end of a run: a reordered message is late, not
-        lost)."""
+        """What is held back, to send now: a reordered message is late, never lost."""
         held, self._held = self._held, None
         return [] if held is None else [(0.0, held)]
 

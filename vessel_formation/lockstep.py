@@ -83,28 +83,33 @@ def _finite(value: Any) -> bool:
 class Inbox:
     """Stamped samples of one input stream, kept until their step consumes them.
 
-    Rejects (and counts, by reason) non-finite values and samples older than the newest one
-    accepted; a repeated stamp keeps the first sample.
+    Samples may arrive in any order (a reordering link): one is stored unless its value is
+    not finite, its stamp is older than a sample a step has already used, or its stamp is
+    already stored (the first copy is kept).
+    Rejections are counted by reason.
     """
+
+    STALE = 'stamp of a step already taken'
+    DUPLICATE = 'duplicate stamp'
+    NON_FINITE = 'non-finite value'
 
     def __init__(self, key: Key) -> None:
         self.key = key
         self._items: dict[int, Any] = {}
-        self.newest: int | None = None
+        self.floor = 0                # stamps below the newest consumed sample: no more use
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
 
     def put(self, stamp_ns: int, value: Any) -> str | None:
         """Store a sample; returns the rejection reason, or None if it was accepted."""
         if not _finite(value):
-            reason = 'non-finite value'
-        elif self.newest is not None and stamp_ns < self.newest:
-            reason = 'stamp older than the last one'
-        elif stamp_ns in self._items or stamp_ns == self.newest:
-            reason = 'duplicate stamp'
+            reason = self.NON_FINITE
+        elif stamp_ns < self.floor:
+            reason = self.STALE
+        elif stamp_ns in self._items:
+            reason = self.DUPLICATE
         else:
             self._items[stamp_ns] = value
-            self.newest = stamp_ns
             self.accepted += 1
             return None
         self.rejected[reason] += 1
@@ -122,14 +127,29 @@ class Inbox:
         old = sorted(s for s in self._items if s < stamp_ns)
         for s in old[:-1]:
             del self._items[s]
+        if old:                        # older than a sample already used: of no more use
+            self.floor = max(self.floor, old[-1])
 
-    def latest(self, stamp_ns: int) -> Any:
-        """The newest sample stamped at or before ``stamp_ns`` (zero-order hold), or None."""
+    def latest_stamp(self, stamp_ns: int) -> int | None:
+        """Stamp of the newest sample at or before ``stamp_ns``, or None."""
         best = None
         for s in self._items:
             if s <= stamp_ns and (best is None or s > best):
                 best = s
+        return best
+
+    def latest(self, stamp_ns: int) -> Any:
+        """The newest sample stamped at or before ``stamp_ns`` (zero-order hold), or None."""
+        best = self.latest_stamp(stamp_ns)
         return None if best is None else self._items[best]
+
+    def held(self, stamp_ns: int, max_age_ns: int) -> Any:
+        """Zero-order hold with an age limit: the newest sample at or before ``stamp_ns`` if
+        it is at most ``max_age_ns`` old, else None."""
+        best = self.latest_stamp(stamp_ns)
+        if best is None or stamp_ns - best > max_age_ns:
+            return None
+        return self._items[best]
 
 
 @dataclass
@@ -161,6 +181,10 @@ class Engine:
         self.realtime = realtime
         self.clock = Clock.of(scenario)
         self.k = 0                                    # index of the next step to produce
+        #: real-time mode: the oldest input a step may still hold (faults.hold_timeout_s)
+        self.hold_ns = round(scenario.faults.hold_timeout_s * 1e9)
+        #: real-time mode: steps run on degraded inputs, by what was done
+        self.degraded: Counter[str] = Counter()
         self.inboxes: dict[Key, Inbox] = {key: Inbox(key) for key in self.input_keys()}
 
     def trigger(self) -> Key | None:
@@ -182,6 +206,18 @@ class Engine:
         raise NotImplementedError
 
     # --- shared
+    def applied_command(self, ctrl: Inbox, stamp_ns: int) -> np.ndarray:
+        """Real-time mode: the command in force at ``stamp_ns`` as the simulator applies it
+        (and the observer assumes it): the newest one at most ``hold_timeout_s`` old, else
+        zero thrust (a vessel whose controller fell silent drifts rather than keep an old
+        command forever)."""
+        tau = ctrl.held(stamp_ns, self.hold_ns)
+        if tau is None:
+            if ctrl.latest(stamp_ns) is not None:
+                self.degraded['zero thrust: command older than hold_timeout_s'] += 1
+            return np.zeros(3)
+        return tau
+
     @property
     def done(self) -> bool:
         """True once the last step (k = n_steps) has been produced."""
@@ -273,9 +309,8 @@ class SimEngine(Engine):
             dist = self.inboxes[Key(self.vessel, DISTURBANCE_TRUE)]
             ctrl = self.inboxes[Key(self.vessel, CONTROL_WRENCH)]
             if self.realtime:                  # zero-order hold of whatever has arrived
-                tau = ctrl.latest(s0)
+                tau = self.applied_command(ctrl, s0)
                 d0 = dist.latest(s0)
-                tau = np.zeros(3) if tau is None else tau
                 d0 = np.zeros(3) if d0 is None else d0
                 d1 = dist.get(s1) if dist.has(s1) else d0
                 for inbox in (ctrl, dist):
@@ -318,7 +353,12 @@ class InjectorEngine(Engine):
     def needed(self, k: int) -> list[tuple[Key, int]]:
         if k <= self.window:
             return []
-        return [(Key(self.vessel, ODOM), self.clock.stamp(k - self.window))]
+        key, stamp = Key(self.vessel, ODOM), self.clock.stamp(k - self.window)
+        if self.realtime:                      # any odometry that recent will do (gaps)
+            newest = self.inboxes[key].latest_stamp(self.clock.stamp(self.clock.n_steps))
+            if newest is not None and newest >= stamp:
+                return []
+        return [(key, stamp)]
 
     def sample(self, stamp_ns: int) -> np.ndarray:
         return np.asarray(self.scenario.vessels[self.vessel].disturbance(stamp_to_s(stamp_ns)),
@@ -360,8 +400,7 @@ class ObserverEngine(Engine):
         if k == 0:
             tau = np.zeros(3)
         elif self.realtime:                    # the command in force: zero-order hold
-            held = ctrl.latest(self.clock.stamp(k - 1))
-            tau = np.zeros(3) if held is None else held
+            tau = self.applied_command(ctrl, self.clock.stamp(k - 1))
         else:
             tau = ctrl.get(self.clock.stamp(k - 1))
         return [Emission(self.output_key(), s, self.observer.update(stamp_to_s(s), nu, tau))]
@@ -377,6 +416,8 @@ class ControllerEngine(Engine):
         self.controller = FormationController(vessel, scenario.graph, scenario.offsets,
                                               scenario.controller, scenario.reference)
         self.feedforward = scenario.controller.feedforward
+        #: real-time mode: stamp and value of the last command computed from fresh inputs
+        self._fresh: tuple[int, np.ndarray] | None = None
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
@@ -398,17 +439,25 @@ class ControllerEngine(Engine):
     def _step(self, k: int) -> list[Emission]:
         s = self.clock.stamp(k)
         eta, nu = self.inboxes[Key(self.vessel, ODOM)].get(s)
-        if self.realtime:                      # latest neighbour data held; wait for a first
-            neighbours = {j: self.inboxes[Key(j, ODOM)].latest(s)
+        if self.realtime:                      # neighbour data held up to hold_timeout_s
+            neighbours = {j: self.inboxes[Key(j, ODOM)].held(s, self.hold_ns)
                           for j in self.controller.neighbour_weights}
-            est = (self.inboxes[Key(self.vessel, DISTURBANCE_ESTIMATE)].latest(s)
+            est = (self.inboxes[Key(self.vessel, DISTURBANCE_ESTIMATE)].held(s, self.hold_ns)
                    if self.feedforward else None)
-            if any(v is None for v in neighbours.values()):
-                return []
             for j in self.controller.neighbour_weights:
                 self.inboxes[Key(j, ODOM)].drop_before(s)
-            return [Emission(self.output_key(), s,
-                             self.controller.update(stamp_to_s(s), eta, nu, neighbours, est))]
+            if any(v is None for v in neighbours.values()):
+                if self._fresh is None:        # wait for a first sample of every neighbour
+                    return []
+                stamp, last = self._fresh
+                if s - stamp <= self.hold_ns:
+                    self.degraded['command held: neighbour odometry stale'] += 1
+                    return [Emission(self.output_key(), s, last)]
+                self.degraded['zero command: neighbour odometry stale beyond the hold'] += 1
+                return [Emission(self.output_key(), s, np.zeros(3))]
+            cmd = self.controller.update(stamp_to_s(s), eta, nu, neighbours, est)
+            self._fresh = (s, cmd)
+            return [Emission(self.output_key(), s, cmd)]
         neighbours = {j: self.inboxes[Key(j, ODOM)].get(s)
                       for j in self.controller.neighbour_weights}
         est = (self.inboxes[Key(self.vessel, DISTURBANCE_ESTIMATE)].get(s)

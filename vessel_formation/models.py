@@ -28,10 +28,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.validate import as_mapping, as_matrix, as_str, check_keys
+from vessel_formation.validate import (as_mapping, as_matrix, as_str, check_keys,
+                                       load_yaml_text, read_text_file)
 
 #: Names of the five damping terms, in the order of the weights (1, |u|, u^2, |v|, |r|).
 DAMPING_TERMS: tuple[str, ...] = ('D0', 'D_abs_u', 'D_uu', 'D_abs_v', 'D_abs_r')
@@ -305,25 +305,33 @@ def _model_from_mapping(cfg: Mapping[str, Any], field: str, default_name: str) -
         raise _prefixed(err, field, None) from err
 
 
+#: File name endings a model file may have.
+MODEL_FILE_SUFFIXES = ('.yaml', '.yml')
+
+
 def _load_model_file(path_value: Any, field: str, source: str | None) -> VesselModel:
+    """Read a model file named by ``field``.file of ``source``.
+
+    Rule: a relative path is resolved against the directory of the referencing file
+    (``source``), else the working directory; ``~`` is expanded; absolute paths are
+    allowed (the scenario's author chooses them). The path must name a regular ``.yaml`` /
+    ``.yml`` file of at most ``validate.MAX_YAML_BYTES`` bytes, parsed like a scenario
+    (:func:`validate.load_yaml_text`). Errors never echo the file's contents.
+    """
     file_field = f'{field}.file'
     text = as_str(path_value, file_field)
     path = Path(text).expanduser()
     if not path.is_absolute() and source is not None:
         path = Path(source).parent / path
-    try:
-        with open(path, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
-    except OSError as err:
-        raise ConfigError(file_field, f'cannot read model file: {err.strerror}',
-                          value=str(path), source=source) from err
-    except yaml.YAMLError as err:
-        raise ConfigError(file_field, f'model file is not valid (safe) YAML: {err}',
-                          value=str(path), source=source) from err
+    if path.suffix.lower() not in MODEL_FILE_SUFFIXES:
+        raise ConfigError(file_field, 'a model file must be a .yaml or .yml file',
+                          value=str(path), source=source)
+    content = read_text_file(path, field=file_field, what='model file', source=source)
+    data = load_yaml_text(content, source=str(path), what='model file (safe YAML)')
     note = f' (model file referenced by {file_field})'
     if not isinstance(data, Mapping):
         raise ConfigError('<top level>', 'model file must contain a mapping' + note,
-                          value=data, source=str(path))
+                          value=type(data).__name__, source=str(path))
     try:
         return _model_from_mapping(data, '', path.stem)
     except ConfigError as err:
@@ -337,9 +345,10 @@ def model_from_config(cfg: Any, *, field: str = 'model',
     Accepted forms:
 
     - ``'cybership2'`` or ``{preset: cybership2}``: a preset name (see :data:`PRESETS`);
-    - ``{file: path/to/model.yaml}``: a YAML model file (read with ``yaml.safe_load``; a
-      relative path is resolved against the directory of ``source``, else the working
-      directory). Errors inside it name the model file;
+    - ``{file: path/to/model.yaml}``: a YAML model file (safe YAML, see
+      :func:`_load_model_file` for the path rule: a relative path is resolved against the
+      directory of ``source``, else the working directory). Errors inside it name the
+      model file;
     - an inline mapping ``{name?, M, D0, D_abs_u?, D_uu?, D_abs_v?, D_abs_r?}`` of 3x3
       nested lists; missing damping terms are zero.
 

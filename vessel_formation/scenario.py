@@ -28,7 +28,7 @@ from vessel_formation.models import VesselModel, model_from_config, model_to_con
 from vessel_formation.observers import (OBSERVER_NAMES, ObserverMethod, TsmoGains,
                                         gains_from_config, gains_to_config, parse_method)
 from vessel_formation.validate import (as_bool, as_float, as_int, as_mapping, as_str,
-                                       as_vector, check_keys)
+                                       as_vector, check_keys, load_yaml_text, read_text_file)
 
 NAME_CHARS = set('abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_')
 
@@ -283,23 +283,15 @@ def _scenario_from_config(cfg: Any, source: str | None) -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
+    """Read and validate a scenario file (a regular UTF-8 file of at most
+    ``validate.MAX_YAML_BYTES`` bytes; see :func:`validate.read_text_file`)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding='utf-8')
-    except OSError as err:
-        raise ConfigError('(file)', f'cannot read scenario: {err.strerror}',
-                          source=str(path)) from err
+    text = read_text_file(path, what='scenario')
     return scenario_from_yaml(text, source=str(path))
 
 
 def scenario_from_yaml(text: str, *, source: str | None = None) -> Scenario:
-    """Parse YAML text (safe loader: no Python tags) and validate it."""
-    try:
-        cfg = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, 'problem_mark', None)
-        where = f'line {mark.line + 1}, column {mark.column + 1}' if mark else '(yaml)'
-        problem = getattr(err, 'problem', None) or str(err)
-        raise ConfigError(where, f'not valid YAML: {problem}', source=source) from err
+    """Parse YAML text (safe loader: no Python tags, no alias bombs, no duplicate keys; see
+    :func:`validate.load_yaml_text`) and validate it."""
+    cfg = load_yaml_text(text, source=source)
     return scenario_from_config(copy.deepcopy(cfg), source=source)

@@ -11,7 +11,10 @@ One step k (stamp t_k = k * period), as the node graph runs it (see :mod:`lockst
    samples at t_k and t_{k+1}. At 100 Hz the hold differs from the continuous profile (44)
    by at most h^2 max|d^2 tau_d/dt^2| / 8, about 2e-6 N.
 
-Consumers receive odometry as they would from a message: psi through the quaternion.
+Consumers receive odometry as they would from a message: psi through the quaternion. A
+scenario's ``faults`` apply as in the node graph: velocity noise in the simulators, duplicated
+and reordered messages on the bus (lock-step matches inputs by stamp, so they change nothing
+but the rejection counts).
 Because the engines are the ones the nodes run, an in-process run and a node-graph run of the
 same scenario produce the same numbers.
 """
@@ -25,8 +28,10 @@ import numpy as np
 from vessel_formation.bag import VesselTrack
 from vessel_formation.dynamics import seen_eta
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
+from vessel_formation.errors import ConfigError
+from vessel_formation.faults import FaultyLink
 from vessel_formation.lockstep import (  # noqa: F401 (re-exported for callers)
-    Emission, Engine, Key, VesselSimulator, scenario_engines, stamp_to_s)
+    Emission, Engine, Inbox, Key, VesselSimulator, scenario_engines, stamp_to_s)
 from vessel_formation.scenario import Scenario
 
 #: bag field of each wrench role
@@ -42,6 +47,25 @@ def delivered(emission: Emission) -> Emission:
     return emission
 
 
+def lockstep_links(scenario: Scenario) -> dict[str, FaultyLink[Emission]]:
+    """The faulty links of an in-process (lock-step) run, by topic. Delays are moot here (the
+    bus has no clock); message loss and node kills are refused (they would stop the run: see
+    the node graph for how it stops)."""
+    faults = scenario.faults
+    faults.check_lockstep(scenario.source)
+    if faults.kill:
+        raise ConfigError('faults.kill', 'kills a node of the node graph '
+                          '(scripts/run_formation.sh); the in-process simulation has no nodes',
+                          value=faults.kill[0].node, source=scenario.source)
+    links = {}
+    for engine in scenario_engines(scenario):
+        topic = engine.output_key().topic
+        spec = faults.link(topic)
+        if spec is not None:
+            links[topic] = FaultyLink(spec, faults.seed, topic)
+    return links
+
+
 def run_scenario(scenario: Scenario, *,
                  progress: Callable[[int, int], None] | None = None) -> dict[str, VesselTrack]:
     """Run the whole scenario in this process; returns every vessel's recorded series."""
@@ -54,11 +78,27 @@ def run_scenario(scenario: Scenario, *,
             subscribers[key].append(engine)
     rec = {v: {f: np.zeros((n + 1, 3)) for f in ('eta', 'nu', 'tau', 'tau_d', 'tau_hat')}
            for v in scenario.vessels}
+    links = lockstep_links(scenario)
     queue: deque[Emission] = deque()
     for engine in engines:
         queue.extend(engine.start())
     step_every = max(1, n // 100)
-    while queue:
+
+    def deliver(msg: Emission, topic: str) -> None:
+        for engine in subscribers[msg.key]:
+            out, reason = engine.on_input(msg.key, msg.stamp_ns, msg.value)
+            # a faulty link's second copy is a duplicate (or stale, if it came late)
+            if reason is not None and not (topic in links
+                                           and reason in (Inbox.DUPLICATE, Inbox.STALE)):
+                raise RuntimeError(f'{engine.role} {engine.vessel} rejected {topic} at '
+                                   f'{msg.stamp_ns} ns: {reason}')
+            queue.extend(out)
+    while queue or any(link.holding for link in links.values()):
+        if not queue:                   # only held-back messages left: they go out now
+            for topic, link in links.items():
+                for _, em in link.flush():
+                    deliver(em, topic)
+            continue
         em = queue.popleft()
         k = em.stamp_ns // period
         r = rec[em.key.vessel]
@@ -69,13 +109,15 @@ def run_scenario(scenario: Scenario, *,
                 progress(k, n)
         else:
             r[WRENCH_FIELD[em.key.role]][k] = em.value
-        msg = delivered(em)
-        for engine in subscribers[em.key]:
-            out, reason = engine.on_input(msg.key, msg.stamp_ns, msg.value)
-            if reason is not None:
-                raise RuntimeError(f'{engine.role} {engine.vessel} rejected {em.key.topic} at '
-                                   f'{em.stamp_ns} ns: {reason}')
-            queue.extend(out)
+        link = links.get(em.key.topic)
+        if link is None:
+            messages = [delivered(em)]
+        elif em.stamp_ns == n * period:             # the end-of-run sample is never faulted
+            messages = [m for _, m in link.flush()] + [delivered(em)]
+        else:
+            messages = [m for _, m in link.route(delivered(em))]
+        for msg in messages:
+            deliver(msg, em.key.topic)
     stuck = [(e.role, e.vessel, e.missing()) for e in engines if not e.done]
     if stuck:
         raise RuntimeError(f'lock-step run did not complete: {stuck}')

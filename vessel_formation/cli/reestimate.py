@@ -18,7 +18,8 @@ from typing import Any
 from vessel_formation.analysis import run_report
 from vessel_formation.bag import RunBag, read_run_bag, write_run_bag
 from vessel_formation.cli.common import Progress, parse_params, run_main
-from vessel_formation.cli.report import print_report
+from vessel_formation.cli.report import (check_recorded_settings, check_values,
+                                         print_report)
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.models import PRESETS
 from vessel_formation.observers import OBSERVER_NAMES
@@ -163,6 +164,7 @@ def _main(argv: list[str]) -> int:
     _check_output(src, out, args.force)
     run = read_run_bag(src, topics=topics, roles=READ_ROLES)
     _check_inputs(run, topics)
+    check_values(run)              # absurd values would overflow the observer's model terms
     plan = plan_reestimation(run, method=args.observer, params=params, models=models,
                              lag_compensation=args.lag_compensation)
     for warning in plan.warnings:
@@ -174,7 +176,9 @@ def _main(argv: list[str]) -> int:
     tracks = reestimate_run(run, plan, progress=progress, jobs=args.jobs)
     written = write_run_bag(out, tracks, scenario_yaml=plan.scenario_yaml, force=args.force)
     # truth on other stamps than the estimates is compared where both exist (run_report)
-    report = run_report(read_run_bag(written))
+    result = read_run_bag(written)
+    check_recorded_settings(result)
+    report = run_report(result)
     if not args.quiet:
         print(f'wrote {written} ({len(tracks)} vessels, {samples} estimates)',
               file=sys.stderr)

@@ -3,14 +3,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from vessel_formation.analysis import format_metric, run_report
-from vessel_formation.bag import read_run_bag
+import numpy as np
+
+from vessel_formation.analysis import format_metric, run_report, scenario_config
+from vessel_formation.bag import WRENCH_FIELDS, RunBag, read_run_bag
 from vessel_formation.cli.common import run_main
+from vessel_formation.errors import BagError, ConfigError
+from vessel_formation.nodes.cdr import (MAX_POSITION_M, MAX_SPEED_M_S, MAX_WRENCH,
+                                        MAX_YAW_RATE_RAD_S)
+from vessel_formation.validate import as_float, as_mapping, as_str, as_vector
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,6 +74,72 @@ def print_report(report: dict[str, Any], *, as_json: bool) -> None:
         print(format_table(report))
 
 
+def check_recorded_settings(run: RunBag) -> None:
+    """Refuse a recorded scenario whose settings the report reads have the wrong type
+    (ConfigError naming the bag, the field and the value; a hostile or foreign bag must
+    give exit status 2 with one line, not a traceback from deep inside the metrics)."""
+    cfg = scenario_config(run)
+    if cfg is None:
+        return
+    source = f'{run.path} (recorded scenario)'
+    try:
+        run_cfg = as_mapping(cfg.get('scenario', {}), 'scenario')
+        if run_cfg.get('rate_hz') is not None:
+            as_float(run_cfg['rate_hz'], 'scenario.rate_hz', min_value=0.0, strict_min=True)
+        metrics = as_mapping(run_cfg.get('metrics', {}), 'scenario.metrics')
+        for key in ('tol_n', 'ss_start_s'):
+            if key in metrics:
+                as_float(metrics[key], f'scenario.metrics.{key}', min_value=0.0)
+        vessels = as_mapping(cfg.get('vessels', {}) or {}, 'vessels')
+        for name, vcfg in vessels.items():
+            vcfg = as_mapping(vcfg or {}, f'vessels.{name}')
+            obs = vcfg.get('observer')
+            if obs is not None:
+                obs = as_mapping(obs, f'vessels.{name}.observer')
+                if obs.get('method') is not None:
+                    as_str(obs['method'], f'vessels.{name}.observer.method')
+            if 'offset_m' in vcfg:
+                as_vector(vcfg['offset_m'], f'vessels.{name}.offset_m', 2)
+        graph = as_mapping(cfg.get('graph', {}) or {}, 'graph')
+        if graph.get('leader') is not None:
+            as_str(graph['leader'], 'graph.leader')
+    except ConfigError as err:
+        raise err.with_source(source) from err
+
+
+#: per role: (track attribute, column names, per-column bound) -- the nodes' plausibility
+#: limits (nodes/cdr.py); psi is unwrapped, so it has none
+_VALUE_LIMITS: tuple[tuple[str, str, tuple[str, ...], tuple[float, ...]], ...] = (
+    ('odom', 'eta', ('pose.position.x', 'pose.position.y', 'yaw'),
+     (MAX_POSITION_M, MAX_POSITION_M, math.inf)),
+    ('odom', 'nu', ('twist.linear.x', 'twist.linear.y', 'twist.angular.z'),
+     (MAX_SPEED_M_S, MAX_SPEED_M_S, MAX_YAW_RATE_RAD_S)),
+    *((role, attr, ('wrench.force.x', 'wrench.force.y', 'wrench.torque.z'), (MAX_WRENCH,) * 3)
+      for role, attr in WRENCH_FIELDS.items()),
+)
+
+
+def check_values(run: RunBag) -> None:
+    """Refuse NaN/inf and physically absurd values (beyond the limits the nodes apply to
+    messages): metrics of them are inf/NaN, which neither JSON nor a figure can show.
+    BagError naming the bag, topic, message index, stamp, field and value."""
+    for vessel, track in run.tracks.items():
+        for role, attr, names, limits in _VALUE_LIMITS:
+            values = getattr(track, attr)
+            if values is None:
+                continue
+            bad = ~np.isfinite(values) | (np.abs(values) > np.array(limits))
+            rows = np.flatnonzero(bad.any(axis=1))
+            if rows.size:
+                k = int(rows[0])
+                j = int(np.flatnonzero(bad[k])[0])
+                what = 'non-finite' if not math.isfinite(values[k, j]) else \
+                    f'beyond +-{limits[j]:g}'
+                raise BagError(f'{run.path}: topic /{vessel}/{role}: message {k} (stamp '
+                               f'{int(track.stamps(role)[k])} ns): {names[j]} {what} '
+                               f'(got {float(values[k, j])!r})')
+
+
 def _out_dirs(bags: Sequence[str], out: str) -> list[Path]:
     """DIR/<bag name> per bag; a repeated name gets a suffix (_2, _3, ...)."""
     seen: dict[str, int] = {}
@@ -84,6 +157,8 @@ def _main(argv: list[str]) -> int:
     reports = []
     for bag, out_dir in zip(args.bag, out_dirs):
         run = read_run_bag(bag)
+        check_recorded_settings(run)
+        check_values(run)
         report = run_report(run, tol=args.tol, ss_start_s=args.ss_start)
         reports.append(report)
         if out_dir is not None:

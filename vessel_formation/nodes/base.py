@@ -20,7 +20,10 @@ Pacing and waiting use a steady wall clock, never ROS time.
 """
 from __future__ import annotations
 
+import heapq
 import math
+import os
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -41,10 +44,12 @@ from std_msgs.msg import String
 from vessel_formation.bag import WORLD_FRAME, base_frame
 from vessel_formation.dynamics import quaternion_to_yaw, yaw_to_quaternion
 from vessel_formation.errors import ConfigError
+from vessel_formation.faults import REORDER_HOLD_S, FaultyLink
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import (Emission, Engine, Key, expected_subscribers,
                                        scenario_engines)
-from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, first_non_finite
+from vessel_formation.nodes.cdr import (OdometryCodec, Rejected, WrenchCodec, first_non_finite,
+                                         frame_problem, odometry_problem, wrench_problem)
 from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
 from vessel_formation.scenario import Scenario, load_scenario
 
@@ -67,6 +72,8 @@ ACK_TIMEOUT_S = 10.0
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
 EXIT_TIMEOUT = 3
+#: a node ended by ``faults.kill`` (128 + SIGKILL, what a shell reports for a killed process)
+EXIT_KILLED = 137
 
 MODES = ('lockstep', 'realtime')
 
@@ -175,6 +182,11 @@ class EngineNode(Node):
         if not isinstance(batch_ms, (int, float)) or batch_ms < 0:
             raise StartupError(f'parameter batch_ms: must be a number >= 0 (got {batch_ms!r})')
         self.scenario = self.configure(self.scenario)
+        if self.mode == 'lockstep':
+            try:
+                self.scenario.faults.check_lockstep(self.scenario.source)
+            except ConfigError as err:
+                raise StartupError(f'parameter scenario_file: {err}') from err
         self.rate_factor = self._positive('rate_factor', 1.0, 'realtime mode: simulated seconds '
                                           'per wall second')
         try:
@@ -192,6 +204,19 @@ class EngineNode(Node):
         out = self.engine.output_key()
         self._encode, msg_type = self._encoder(out)
         self.publisher = self.create_publisher(msg_type, out.topic, DATA_QOS)
+        faults = self.scenario.faults
+        link = faults.link(out.topic)
+        #: faults.topics acting on this node's output (None: every message goes out as is)
+        self.link: FaultyLink[bytes] | None = (FaultyLink(link, faults.seed, out.topic)
+                                               if link else None)
+        self._delayed: list[tuple[float, int, bytes]] = []   # (due wall time, seq, message)
+        self._seq = 0
+        kill_s = faults.kill_time_s(f'/{self.vessel}/{self.engine.role}')
+        #: faults.kill: the stamp from which this node is dead [ns]; None: it lives
+        self.kill_at_ns = None if kill_s is None else round(kill_s * 1e9)
+        #: True in a node process of its own (run_node): a kill is a real SIGKILL; in a test
+        #: process the node only stops, as if it had died
+        self.allow_kill = False
         self._expected = expected_subscribers(self.scenario, out, recording=self.recording)
         leaf = expected_subscribers(self.scenario, out, recording=False) == 0
         ahead = getattr(self.engine, 'window', 0) > 0     # the injector runs a window ahead
@@ -214,6 +239,10 @@ class EngineNode(Node):
         # periodic checks: rclpy timers under an executor, poll() under the lean loop
         self._periodic = [[0.01, 0.0, self._startup_check], [0.25, 0.0, self._watchdog],
                           [1.0, 0.0, self._publish_diagnostics]]
+        self._held_due: float | None = None    # when a held-back message must go out [wall s]
+        if self.link is not None and self.link.faults.timed:
+            self._periodic.append([0.001, 0.0, self._release_due])
+            self.create_timer(0.001, self._release_due, clock=self.wall)
         if self.mode == 'realtime' and hasattr(self.engine, 'tick'):
             pace = self.scenario.period_ns / 1e9 / self.rate_factor
             self._periodic.append([pace, 0.0, self._tick])
@@ -230,7 +259,12 @@ class EngineNode(Node):
             if now >= due:
                 check()
                 entry[1] = now + period
-        return max(0.0, min(e[1] for e in self._periodic) - self._now())
+        due = min(e[1] for e in self._periodic)
+        if self._delayed:
+            due = min(due, self._delayed[0][0])
+        if self._held_due is not None:
+            due = min(due, self._held_due)
+        return max(0.0, due - self._now())
 
     # ------------------------------------------------------------------ parameters
     def _param(self, name: str, default: Any, text: str, **kwargs: Any) -> Any:
@@ -293,16 +327,30 @@ class EngineNode(Node):
             return wrench.encode(em.stamp_ns, float(tau[0]), float(tau[1]), float(tau[2]))
         return encode_wrench, WrenchStamped
 
-    def _callback(self, key: Key, decode: Callable[[bytes], tuple[int, Any, str | None]]
+    def _callback(self, key: Key, decode: Callable[..., tuple[int, Any, str | None]]
                   ) -> Callable[[bytes], None]:
+        # the frames the project's publishers use (REP-105): anything else is rejected
+        frames = ((WORLD_FRAME, base_frame(key.vessel)) if key.role == ODOM
+                  else (base_frame(key.vessel),))
+        period, n_steps = self.engine.clock.period_ns, self.engine.clock.n_steps
+
         def on_message(data: bytes) -> None:
+            if self.exit_code is not None:     # finished (or killed): inputs change nothing
+                return
             try:
-                stamp, value, bad_field = decode(data)
+                stamp, value, bad_field = decode(data, *frames)
+            except Rejected as err:
+                self._reject(key, err.reason, err.detail)
+                return
             except ValueError as err:
                 self._reject(key, f'malformed message ({err})')
                 return
             if bad_field is not None:
                 self._reject(key, f'non-finite {bad_field}')
+                return
+            problem = stamp_problem(stamp, period, n_steps)
+            if problem is not None:
+                self._reject(key, *problem)
                 return
             out, reason = self.engine.on_input(key, stamp, value)
             if reason is not None:
@@ -310,10 +358,10 @@ class EngineNode(Node):
             self._emit(out)
         return on_message
 
-    def _reject(self, key: Key, reason: str) -> None:
+    def _reject(self, key: Key, reason: str, detail: str = '') -> None:
         label = f'{key.topic}: {reason}'
         self.rejected[label] = self.rejected.get(label, 0) + 1
-        self.get_logger().warning(f'dropped a message on {label}',
+        self.get_logger().warning(f'dropped a message on {label}{detail}',
                                   throttle_duration_sec=1.0)
 
     def _emit(self, emissions: list[Emission]) -> None:
@@ -321,6 +369,9 @@ class EngineNode(Node):
             self._pending.extend(emissions)
             return
         for i, em in enumerate(emissions, 1):
+            if self.kill_at_ns is not None and em.stamp_ns >= self.kill_at_ns:
+                self._die(em.stamp_ns)
+                return
             self.publish(em)
             if i % PUBLISH_CHUNK == 0 and not self._wait_acked():   # a long burst
                 self._finish(EXIT_TIMEOUT, 'subscribers stopped acknowledging samples')
@@ -332,7 +383,65 @@ class EngineNode(Node):
             self._finish(EXIT_OK, 'run complete')
 
     def publish(self, em: Emission) -> None:
-        self.publisher.publish(self._encode(em))
+        data = self._encode(em)
+        if self.link is None:
+            self.publisher.publish(data)
+            return
+        if em.stamp_ns >= self.engine.clock.stamp(self.engine.clock.n_steps):
+            # the end-of-run sample is never faulted, so every node can tell the run is over;
+            # whatever is held back or delayed goes out before it
+            self._release_all()
+            self.publisher.publish(data)
+            return
+        self._send(self.link.route(data))
+        if self.link.holding and self._held_due is None:
+            self._held_due = self._now() + REORDER_HOLD_S
+
+    def _send(self, routed: list[tuple[float, bytes]]) -> None:
+        scale = self.rate_factor if self.mode == 'realtime' else 1.0  # simulated s per wall s
+        for delay_s, payload in routed:
+            if delay_s <= 0.0:
+                self.publisher.publish(payload)
+            else:
+                heapq.heappush(self._delayed, (self._now() + delay_s / scale, self._seq, payload))
+                self._seq += 1
+        if self.link is not None and not self.link.holding:
+            self._held_due = None
+
+    def _release_due(self) -> None:
+        """Publish the delayed messages whose time has come (faults.topics delay_s), and a
+        held-back one that waited REORDER_HOLD_S for a successor."""
+        now = self._now()
+        if self._held_due is not None and now >= self._held_due and self.link is not None:
+            self._send(self.link.flush())
+        while self._delayed and self._delayed[0][0] <= now:
+            self.publisher.publish(heapq.heappop(self._delayed)[2])
+
+    def _release_all(self) -> None:
+        if self.link is None:
+            return
+        for _, payload in self.link.flush():
+            self.publisher.publish(payload)
+        self._held_due = None
+        while self._delayed:
+            self.publisher.publish(heapq.heappop(self._delayed)[2])
+
+    def _die(self, stamp_ns: int) -> None:
+        """faults.kill: end abruptly, as a crashed process would (no flush, no goodbye)."""
+        self.get_logger().error(f'faults.kill: this node dies at t={stamp_ns / 1e9:.3f} s '
+                                '(fault injection)')
+        if self.allow_kill:
+            os.kill(os.getpid(), signal.SIGKILL)
+        self._delayed.clear()
+        self.exit_code = EXIT_KILLED
+
+    def fault_report(self) -> list[str]:
+        """What fault injection and degraded inputs did to this node, one line each."""
+        lines = []
+        if self.link is not None:
+            lines.append(f'faults on {self.publisher.topic_name}: {self.link.summary()}')
+        lines += [f'{what}: {n} steps' for what, n in sorted(self.engine.degraded.items())]
+        return lines
 
     def _wait_acked(self) -> bool:
         """Block until every subscriber acknowledged every sample (False after the timeout)."""
@@ -346,6 +455,9 @@ class EngineNode(Node):
         return True
 
     def _finish(self, code: int, why: str) -> None:
+        self._release_all()
+        for line in self.fault_report():
+            self.get_logger().warning(line)
         if code == EXIT_OK:
             # stay until every subscriber has every sample: exiting earlier would lose them
             if not self._wait_acked():
@@ -400,7 +512,10 @@ class EngineNode(Node):
             level=DiagnosticStatus.WARN if self.rejected else DiagnosticStatus.OK,
             name=self.get_fully_qualified_name(),
             message=f'step {self.engine.k} of {self.engine.clock.n_steps}',
-            values=[KeyValue(key=k, value=str(v)) for k, v in self.rejected.items()])
+            values=[KeyValue(key=k, value=str(v)) for k, v in self.rejected.items()]
+            + [KeyValue(key=f'fault {k}', value=str(v))
+               for k, v in (self.link.counts.items() if self.link else ())]
+            + [KeyValue(key=k, value=str(v)) for k, v in self.engine.degraded.items()])
         self.diagnostics.publish(DiagnosticArray(status=[status]))
 
     @property
@@ -414,15 +529,42 @@ _ODOM_FIELDS = ('pose.pose.position.x', 'pose.pose.position.y', 'pose.pose.orien
 _WRENCH_FIELDS = ('wrench.force.x', 'wrench.force.y', 'wrench.torque.z')
 
 
-def decode_odometry(data: bytes) -> tuple[int, Any, str | None]:
+def stamp_problem(stamp: int, period_ns: int, n_steps: int) -> tuple[str, str] | None:
+    """(reason, detail) if ``stamp`` [ns] is not a sample time k * period_ns of the run
+    (k = 0 ... n_steps); every publisher of the graph stamps on that grid. Without this a
+    stamp from another clock (wall time, 1.7e18 ns) would sit in an inbox for ever."""
+    if 0 <= stamp <= n_steps * period_ns and stamp % period_ns == 0:
+        return None
+    detail = f' (got {stamp} ns; the grid is k x {period_ns} ns, k = 0..{n_steps})'
+    if stamp < 0:
+        return 'stamp before the start of the run', detail
+    if stamp > n_steps * period_ns:
+        return 'stamp after the end of the run', detail
+    return 'stamp not on the sample grid', detail
+
+
+def decode_odometry(data: bytes, frame_id: str | None = None,
+                    child_frame_id: str | None = None) -> tuple[int, Any, str | None]:
     """(stamp, (eta, nu), first non-finite field) of serialized odometry; eta as consumers see
-    it (psi through the quaternion; the general yaw formula for non-planar orientations)."""
+    it (psi through the quaternion; the general yaw formula for non-planar orientations).
+
+    Raises ``ValueError`` for a malformed payload and :class:`~nodes.cdr.Rejected` for finite
+    values beyond the plausibility limits of :mod:`nodes.cdr` (a non-unit quaternion, |u| >
+    1e3 m/s, ...) or, when given, frame ids other than ``frame_id``/``child_frame_id``."""
     stamp, p, t = OdometryCodec.decode(data)
     x, y, _, qx, qy, qz, qw = p
     u, v, r = t[0], t[1], t[5]
     bad = first_non_finite(_ODOM_FIELDS, (x, y, qx, qy, qz, qw, u, v, r))
     if bad is not None:
         return stamp, None, bad
+    problem = odometry_problem(p, t)
+    if problem is None and (frame_id is not None or child_frame_id is not None):
+        frame, child = OdometryCodec.frames(data)
+        problem = (frame_problem('header.frame_id', frame, frame_id) if frame_id else None) \
+            or (frame_problem('child_frame_id', child, child_frame_id) if child_frame_id
+                else None)
+    if problem is not None:
+        raise Rejected(*problem)
     if qx == 0.0 and qy == 0.0:
         psi = quaternion_to_yaw(qz, qw)
     else:
@@ -430,12 +572,21 @@ def decode_odometry(data: bytes) -> tuple[int, Any, str | None]:
     return stamp, (np.array([x, y, psi]), np.array([u, v, r])), None
 
 
-def decode_wrench(data: bytes) -> tuple[int, Any, str | None]:
-    """(stamp, [fx, fy, tz], first non-finite field) of a serialized WrenchStamped."""
+def decode_wrench(data: bytes, frame_id: str | None = None) -> tuple[int, Any, str | None]:
+    """(stamp, [fx, fy, tz], first non-finite field) of a serialized WrenchStamped; raises
+    ``ValueError`` if malformed, :class:`~nodes.cdr.Rejected` beyond ``cdr.MAX_WRENCH`` or
+    (when given) in another frame than ``frame_id``."""
     stamp, force, torque = WrenchCodec.decode(data)
     values = (force[0], force[1], torque[2])
     bad = first_non_finite(_WRENCH_FIELDS, values)
-    return stamp, (None if bad else np.array(values)), bad
+    if bad is not None:
+        return stamp, None, bad
+    problem = wrench_problem(values)
+    if problem is None and frame_id is not None:
+        problem = frame_problem('header.frame_id', WrenchCodec.frame(data), frame_id)
+    if problem is not None:
+        raise Rejected(*problem)
+    return stamp, np.array(values), None
 
 
 def override_gains(scenario: Scenario, vessel: str, method: str | None,

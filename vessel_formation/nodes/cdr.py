@@ -6,6 +6,12 @@ therefore subscribe with ``raw=True`` and publish serialized bytes, reading and 
 the fields they use at their CDR offsets (XCDR1 little endian, the encoding rmw_fastrtps uses;
 primitives aligned to their size relative to the end of the 4-byte encapsulation header).
 The bytes are exactly what ``rclpy.serialization.serialize_message`` produces (tested).
+
+Decoding is hostile-input safe: a payload that is cut short, has another encapsulation than
+CDR little endian (``00 01``), or a string without its terminating NUL, that is not UTF-8 or
+runs past the end raises ``ValueError``. :func:`odometry_problem` and :func:`wrench_problem`
+then judge decoded values against the plausibility limits below (the nodes drop and count
+what they reject; see README "Hostile input").
 """
 from __future__ import annotations
 
@@ -18,6 +24,32 @@ _U32 = struct.Struct('<I')
 _F64x3 = struct.Struct('<3d')
 _F64x2 = struct.Struct('<2d')
 NS = 1_000_000_000
+_CDR_LE = b'\x00\x01'           # encapsulation id of plain CDR, little endian
+
+# Plausibility limits of the fields a node reads. Finite values beyond them are physically
+# absurd for a surface vessel (they can only be corruption or a unit error) and would
+# overflow the observer's model terms (u^2 damping) into inf/NaN estimates.
+#: |x|, |y| of a pose [m]: the Earth's circumference is 4.0e7 m.
+MAX_POSITION_M = 1.0e8
+#: |u|, |v| [m/s]: the water speed record is about 140 m/s.
+MAX_SPEED_M_S = 1.0e3
+#: |r| [rad/s]: about 16 turns per second.
+MAX_YAW_RATE_RAD_S = 100.0
+#: |force.x|, |force.y| [N] and |torque.z| [N m]: the largest ships' thrust is about 1e7 N.
+MAX_WRENCH = 1.0e9
+#: A pose quaternion must have |q|^2 within this of 1 (tf2's tolerance for "unnormalized").
+QUATERNION_NORM2_TOL = 0.01
+
+
+class Rejected(ValueError):
+    """A message a node must not use (implausible value, wrong frame id, unsupported
+    encoding): ``reason`` is a stable label (it keys the rejection counts, so it holds no
+    values), ``detail`` the offending value for the log."""
+
+    def __init__(self, reason: str, detail: str = '') -> None:
+        super().__init__(reason + detail)
+        self.reason = reason
+        self.detail = detail
 
 
 def _align(offset: int, size: int) -> int:
@@ -29,11 +61,33 @@ def _align(offset: int, size: int) -> int:
 def _string_end(data: bytes | bytearray, offset: int) -> int:
     """Offset just past the CDR string starting at (aligned) ``offset``."""
     offset = _align(offset, 4)
+    if offset + 4 > len(data):
+        raise ValueError('truncated before a CDR string')
     (length,) = _U32.unpack_from(data, offset)
     end = offset + 4 + length
     if length == 0 or end > len(data):
-        raise ValueError('malformed CDR string')
+        raise ValueError('malformed CDR string (its length runs past the end)')
+    if data[end - 1] != 0:
+        raise ValueError('malformed CDR string (no terminating NUL)')
     return end
+
+
+def read_string(data: bytes | bytearray, offset: int) -> tuple[str, int]:
+    """(text, offset just past it) of the CDR string at ``offset``; ValueError if malformed."""
+    end = _string_end(data, offset)
+    start = _align(offset, 4) + 4
+    try:
+        return bytes(data[start:end - 1]).decode('utf-8'), end
+    except UnicodeDecodeError as err:
+        raise ValueError('malformed CDR string (not UTF-8)') from err
+
+
+def _check_header(data: bytes | bytearray, what: str) -> None:
+    if len(data) < _HEAD + 8:
+        raise ValueError(f'truncated {what}')
+    if data[:2] != _CDR_LE:
+        raise Rejected('malformed message (unsupported CDR encapsulation; expected '
+                       f'{_CDR_LE.hex()}, CDR little endian)', f' (got {bytes(data[:2]).hex()})')
 
 
 def _string_bytes(text: str) -> bytes:
@@ -81,8 +135,7 @@ class OdometryCodec:
     @staticmethod
     def decode(data: bytes | bytearray) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
         """(stamp_ns, (x, y, z, qx, qy, qz, qw), (u, v, w, p, q, r)) of any Odometry."""
-        if len(data) < _HEAD + 8:
-            raise ValueError('truncated Odometry')
+        _check_header(data, 'Odometry')
         end = _string_end(data, _HEAD + 8)               # header.frame_id
         end = _string_end(data, end)                      # child_frame_id
         pose = _align(end, 8)
@@ -92,6 +145,14 @@ class OdometryCodec:
         p = struct.unpack_from('<7d', data, pose)
         t = struct.unpack_from('<6d', data, twist)
         return stamp_ns(data), p, t
+
+    @staticmethod
+    def frames(data: bytes | bytearray) -> tuple[str, str]:
+        """(header.frame_id, child_frame_id) of a serialized Odometry."""
+        _check_header(data, 'Odometry')
+        frame, end = read_string(data, _HEAD + 8)
+        child, _ = read_string(data, end)
+        return frame, child
 
 
 class WrenchCodec:
@@ -115,13 +176,18 @@ class WrenchCodec:
     @staticmethod
     def decode(data: bytes | bytearray) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
         """(stamp_ns, (fx, fy, fz), (tx, ty, tz)) of any WrenchStamped."""
-        if len(data) < _HEAD + 8:
-            raise ValueError('truncated WrenchStamped')
+        _check_header(data, 'WrenchStamped')
         wrench = _align(_string_end(data, _HEAD + 8), 8)
         if wrench + 48 > len(data):
             raise ValueError('truncated WrenchStamped')
         return stamp_ns(data), _F64x3.unpack_from(data, wrench), \
             _F64x3.unpack_from(data, wrench + 24)
+
+    @staticmethod
+    def frame(data: bytes | bytearray) -> str:
+        """header.frame_id of a serialized WrenchStamped."""
+        _check_header(data, 'WrenchStamped')
+        return read_string(data, _HEAD + 8)[0]
 
 
 def first_non_finite(names: tuple[str, ...], values: tuple[float, ...]) -> str | None:
@@ -129,4 +195,43 @@ def first_non_finite(names: tuple[str, ...], values: tuple[float, ...]) -> str |
     for name, value in zip(names, values):
         if not math.isfinite(value):
             return name
+    return None
+
+
+def _short(text: str) -> str:
+    return repr(text if len(text) <= 64 else text[:61] + '...')
+
+
+def frame_problem(field: str, got: str, expected: str) -> tuple[str, str] | None:
+    """(reason, detail) if a frame id is not the expected one, else None."""
+    if got == expected:
+        return None
+    return f'{field} is not {expected!r}', f' (got {_short(got)})'
+
+
+def odometry_problem(p: tuple[float, ...], t: tuple[float, ...]) -> tuple[str, str] | None:
+    """(reason, detail) for finite but implausible odometry values, else None.
+
+    ``p`` = (x, y, z, qx, qy, qz, qw) and ``t`` = (u, v, w, p, q, r) as decoded; checks the
+    fields the nodes use against the module's limits and the quaternion's norm."""
+    x, y, _, qx, qy, qz, qw = p
+    for name, value, limit in (('pose.pose.position.x', x, MAX_POSITION_M),
+                               ('pose.pose.position.y', y, MAX_POSITION_M),
+                               ('twist.twist.linear.x', t[0], MAX_SPEED_M_S),
+                               ('twist.twist.linear.y', t[1], MAX_SPEED_M_S),
+                               ('twist.twist.angular.z', t[5], MAX_YAW_RATE_RAD_S)):
+        if abs(value) > limit:
+            return f'{name} beyond +-{limit:g}', f' (got {value!r})'
+    norm2 = qx * qx + qy * qy + qz * qz + qw * qw
+    if not abs(norm2 - 1.0) <= QUATERNION_NORM2_TOL:
+        return ('pose.pose.orientation not a unit quaternion',
+                f' (|q|^2 = {norm2!r}, tolerance {QUATERNION_NORM2_TOL:g})')
+    return None
+
+
+def wrench_problem(values: tuple[float, ...]) -> tuple[str, str] | None:
+    """(reason, detail) if (force.x, force.y, torque.z) exceeds :data:`MAX_WRENCH`."""
+    for name, value in zip(('wrench.force.x', 'wrench.force.y', 'wrench.torque.z'), values):
+        if abs(value) > MAX_WRENCH:
+            return f'{name} beyond +-{MAX_WRENCH:g}', f' (got {value!r})'
     return None

@@ -10,6 +10,7 @@ the bag with everything received so far (exit 130 or 3), so the bag is always co
 """
 from __future__ import annotations
 
+import heapq
 import sys
 import time
 from collections.abc import Callable
@@ -19,6 +20,7 @@ from typing import Any
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
+import yaml
 from rclpy.node import Node
 from rosbags.typesys import Stores, get_typestore
 
@@ -37,6 +39,48 @@ from vessel_formation.scenario import load_scenario
 def scenario_keys(scenario: Any) -> list[Key]:
     """Every stream the graph publishes: each engine's output, vessel by vessel."""
     return [e.output_key() for e in scenario_engines(scenario)]
+
+
+#: how long [s, simulated] a message waits for older, late ones before it is written
+REORDER_WINDOW_S = 0.5
+
+
+class StampOrder:
+    """One topic's messages in stamp order: duplicates and messages later than the window
+    are refused (returned reason), the rest come out sorted once they are ``window_ns`` behind
+    the newest stamp. A bag's per-topic stamps are thus strictly increasing whatever the wire
+    did (faults.topics reorder/duplicate, or several DDS paths)."""
+
+    def __init__(self, window_ns: int) -> None:
+        self.window_ns = window_ns
+        self._heap: list[tuple[int, bytes]] = []
+        self._stamps: set[int] = set()
+        self._written = -1                    # newest stamp handed out
+        self._newest = -1
+
+    def take(self, stamp: int, data: bytes) -> str | None:
+        if stamp in self._stamps:
+            return 'duplicate'
+        if stamp <= self._written:
+            return 'late (older than a message already written)'
+        self._stamps.add(stamp)
+        heapq.heappush(self._heap, (stamp, data))
+        self._newest = max(self._newest, stamp)
+        return None
+
+    def ready(self) -> list[tuple[int, bytes]]:
+        out = []
+        while self._heap and self._heap[0][0] <= self._newest - self.window_ns:
+            out.append(heapq.heappop(self._heap))
+        if out:
+            self._written = out[-1][0]
+        return out
+
+    def drain(self) -> list[tuple[int, bytes]]:
+        out = [heapq.heappop(self._heap) for _ in range(len(self._heap))]
+        if out:
+            self._written = out[-1][0]
+        return out
 
 
 #: on SIGINT/SIGTERM, keep recording until nothing arrived for this long (at most DRAIN_MAX_S)
@@ -85,12 +129,18 @@ class RecorderNode(Node):
         except VesselFormationError as err:
             raise StartupError(f'parameter out: {err}') from err
         self.counts: dict[str, int] = {}
+        self.order: dict[str, StampOrder] = {}
+        self.skipped: dict[str, int] = {}     # '<topic>: duplicate|late' -> messages left out
+        window_ns = round(float(param('reorder_window_s', REORDER_WINDOW_S, 'messages are '
+                                      'written in stamp order: each waits until one this much '
+                                      'newer [s, simulated] arrived (or the bag closes)')) * 1e9)
         self.n_vessels = len(scenario.vessels)
         for key in scenario_keys(scenario):
             msg_type, type_name = ((Odometry, ODOMETRY) if key.role == ODOM
                                    else (WrenchStamped, WRENCH_STAMPED))
             self.writer.add_topic(key.topic, type_name)
             self.counts[key.topic] = 0
+            self.order[key.topic] = StampOrder(window_ns)
             self.create_subscription(msg_type, key.topic, self._callback(key.topic), DATA_QOS,
                                      raw=True)
         self.writer.add_topic(SCENARIO_TOPIC, STRING, QosPreset.TRANSIENT_LOCAL)
@@ -136,11 +186,19 @@ class RecorderNode(Node):
         return self.wall.now().nanoseconds * 1e-9
 
     def _callback(self, topic: str) -> Callable[[bytes], None]:
+        order = self.order[topic]
+
         def on_message(data: bytes) -> None:
             if self.writer is None:
                 return
             stamp = stamp_ns(data)
-            self.writer.write(topic, stamp, data)
+            skipped = order.take(stamp, data)
+            if skipped is not None:
+                self.skipped[f'{topic}: {skipped}'] = self.skipped.get(f'{topic}: {skipped}',
+                                                                         0) + 1
+                return
+            for s, payload in order.ready():
+                self.writer.write(topic, s, payload)
             self.counts[topic] += 1
             if self.realtime and topic.endswith('/odom') and stamp >= self.final_stamp:
                 self._odom_at_end.add(topic)
@@ -173,6 +231,14 @@ class RecorderNode(Node):
     def close(self, code: int, why: str) -> None:
         """Close the bag (it is complete and valid from here on) and set the exit status."""
         if self.writer is not None:
+            for topic, order in self.order.items():
+                for stamp, payload in order.drain():
+                    self.writer.write(topic, stamp, payload)
+            if self.skipped:
+                self.writer.set_custom_data('vessel_formation.recorder_skipped',
+                                            yaml.safe_dump(self.skipped, sort_keys=True))
+                for what, n in sorted(self.skipped.items()):
+                    self.get_logger().warning(f'not recorded: {n} messages on {what}')
             if self._wall_first_ns is not None:
                 self.writer.set_custom_data('vessel_formation.wall_first_ns',
                                             str(self._wall_first_ns))

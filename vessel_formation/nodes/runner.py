@@ -27,13 +27,15 @@ EXIT_INTERRUPTED = 130
 
 
 class LeanLoop:
-    """Drive one node without an executor (single thread; never also add it to an executor)."""
+    """Drive one node, or several of one process, without an executor (single thread; never
+    also add them to an executor)."""
 
-    def __init__(self, node: Any) -> None:
-        self.node = node
-        self.context = node.context
-        self._subs = list(node.subscriptions)
-        self._srvs = list(node.services)
+    def __init__(self, node: Any | Sequence[Any]) -> None:
+        self.nodes = list(node) if isinstance(node, (list, tuple)) else [node]
+        self.node = self.nodes[0]
+        self.context = self.node.context
+        self._subs = [sub for n in self.nodes for sub in n.subscriptions]
+        self._srvs = [srv for n in self.nodes for srv in n.services]
         self._signal = SignalHandlerGuardCondition(self.context)
         self._ws = _rclpy.WaitSet(len(self._subs), 1, 0, 0, len(self._srvs), 0,
                                   self.context.handle)
@@ -65,11 +67,16 @@ class LeanLoop:
                     srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
 
     def run(self) -> None:
-        """Spin until the node reports ``finished`` or the context shuts down."""
-        node = self.node
-        batch_s = float(getattr(node, 'batch_s', 0.0))
-        while not node.finished:
-            self.spin_once(node.poll())
+        """Spin until every node reports ``finished`` or the context shuts down."""
+        nodes = self.nodes
+        # batching (a node off the critical path sleeping between wake-ups) only pays off
+        # for a process of its own: its neighbours in a shared process would wait too
+        batch_s = float(getattr(self.node, 'batch_s', 0.0)) if len(nodes) == 1 else 0.0
+        while True:
+            live = [n for n in nodes if not n.finished]
+            if not live:
+                return
+            self.spin_once(min(n.poll() for n in live))
             if batch_s:
                 time.sleep(batch_s)        # let inputs queue up: one wake-up takes many
 
@@ -104,34 +111,48 @@ def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None, *,
     ``drain_on_signal``: SIGINT/SIGTERM call ``node.request_stop()`` instead of shutting the
     context down at once, so the node can still take what is queued (the recorder does).
     """
+    return run_nodes([factory], args, on_exit=on_exit, drain_on_signal=drain_on_signal)
+
+
+def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None = None, *,
+              on_exit: Callable[[Any], None] | None = None,
+              drain_on_signal: bool = False) -> int:
+    """:func:`run_node` for several nodes in one process (one wait set): the status is the
+    first non-zero exit code of the nodes, else 0."""
     if drain_on_signal:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     else:
         rclpy.init(args=args)
-    node = None
+    nodes: list[Any] = []
     loop = None
     try:
-        node = factory()
+        for factory in factories:
+            nodes.append(factory())
+        for node in nodes:
+            if hasattr(node, 'allow_kill'):
+                node.allow_kill = True         # its own process: faults.kill is a real SIGKILL
         if drain_on_signal:
             for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, lambda *_: node.request_stop())
-        loop = LeanLoop(node)
+                signal.signal(sig, lambda *_: [n.request_stop() for n in nodes])
+        loop = LeanLoop(nodes)
         loop.run()
-        return int(node.exit_code)
+        codes = [int(n.exit_code) for n in nodes]
+        return next((c for c in codes if c != 0), 0)
     except StartupError as err:
         print(f'error: {err}', file=sys.stderr)
         return EXIT_BAD_PARAMETER
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_INTERRUPTED
     except RCLError:
-        if node is not None and not node.context.ok():   # shut down while publishing
+        if nodes and not nodes[0].context.ok():   # shut down while publishing
             return EXIT_INTERRUPTED
         raise
     finally:
-        if node is not None and on_exit is not None:
-            on_exit(node)
+        for node in nodes:
+            if on_exit is not None:
+                on_exit(node)
         if loop is not None:
             loop.destroy()
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -1,0 +1,308 @@
+"""Fault injection: the scenario's ``faults`` section in the core, the in-process run and the
+node graph (lost, late, duplicated and reordered messages, velocity noise, killed nodes)."""
+from __future__ import annotations
+
+import copy
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from vessel_formation.errors import ConfigError
+from vessel_formation.faults import FaultyLink, LinkFaults, VelocityNoise
+from vessel_formation.lockstep import Inbox, Key
+from vessel_formation.scenario import load_scenario, scenario_from_config
+from vessel_formation.simulation import run_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / 'config' / 'paper_formation.yaml'
+
+
+def paper_with(faults: dict[str, Any], duration_s: float = 2.0) -> Any:
+    cfg = load_scenario(PAPER).with_overrides(duration_s=duration_s).to_config()
+    cfg['faults'] = copy.deepcopy(faults)
+    return scenario_from_config(cfg, source='faulty.yaml')
+
+
+def write_paper_with(tmp_path: Path, faults: dict[str, Any], duration_s: float) -> Path:
+    path = tmp_path / 'faulty.yaml'
+    cfg = load_scenario(PAPER).with_overrides(duration_s=duration_s).to_config()
+    cfg['faults'] = faults
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False), encoding='utf-8')
+    return path
+
+
+# ------------------------------------------------------------------------ the section
+
+@pytest.mark.parametrize('faults, field', [
+    ({'seed': -1}, 'faults.seed'),
+    ({'seed': 1.5}, 'faults.seed'),
+    ({'velocity_noise_std': [0.1, -0.1, 0.0]}, 'faults.velocity_noise_std'),
+    ({'velocity_noise_std': [0.1, 0.1]}, 'faults.velocity_noise_std'),
+    ({'hold_timeout_s': 0}, 'faults.hold_timeout_s'),
+    ({'topics': {'/vessel_2/odom': {'drop': 1.5}}}, 'faults.topics./vessel_2/odom.drop'),
+    ({'topics': {'/vessel_2/odom': {'drop': 1.0}}}, 'faults.topics./vessel_2/odom.drop'),
+    ({'topics': {'/vessel_2/odom': {'delay_s': -0.1}}}, 'faults.topics./vessel_2/odom.delay_s'),
+    ({'topics': {'/vessel_2/odom': {'lose': 0.1}}}, 'faults.topics./vessel_2/odom.lose'),
+    ({'topics': {'/vessel_9/odom': {'drop': 0.1}}}, 'faults.topics./vessel_9/odom'),
+    ({'topics': {'vessel_2/odom': {'drop': 0.1}}}, 'faults.topics.vessel_2/odom'),
+    ({'kill': {'node': '/vessel_2/observer', 'at_s': 1.0}}, 'faults.kill'),
+    ({'kill': [{'node': '/vessel_2/recorder', 'at_s': 1.0}]}, 'faults.kill[0].node'),
+    ({'kill': [{'node': '/vessel_2/observer', 'at_s': 99.0}]}, 'faults.kill[0].at_s'),
+    ({'kill': [{'node': '/vessel_2/observer'}]}, 'faults.kill[0].at_s'),
+    ({'shake': 1}, 'faults.shake'),
+])
+def test_bad_faults_are_rejected_naming_the_field(faults, field) -> None:
+    with pytest.raises(ConfigError) as err:
+        paper_with(faults)
+    assert err.value.field == field
+    assert 'faulty.yaml' in str(err.value)
+
+
+def test_faults_round_trip_through_the_bag_yaml() -> None:
+    faults = {'seed': 4, 'velocity_noise_std': [0.01, 0.02, 0.003], 'hold_timeout_s': 0.25,
+              'topics': {'/*/odom': {'drop': 0.1, 'delay_s': 0.01}},
+              'kill': [{'node': '/vessel_3/observer', 'at_s': 1.5}]}
+    scenario = paper_with(faults)
+    assert scenario.to_config()['faults'] == faults
+    again = scenario_from_config(yaml.safe_load(scenario.to_yaml()))
+    assert again.to_yaml() == scenario.to_yaml()
+    assert again.faults.link('/vessel_1/odom') == LinkFaults(drop=0.1, delay_s=0.01)
+    assert again.faults.link('/vessel_1/control_wrench') is None
+    assert again.faults.kill_time_s('/vessel_3/observer') == 1.5
+
+
+def test_no_faults_section_is_not_written() -> None:
+    assert 'faults' not in load_scenario(PAPER).to_config()
+
+
+def test_shortening_below_a_kill_is_refused() -> None:
+    scenario = paper_with({'kill': [{'node': '/vessel_3/observer', 'at_s': 1.5}]})
+    with pytest.raises(ConfigError, match='faults.kill'):
+        scenario.with_overrides(duration_s=1.0)
+
+
+# ------------------------------------------------------------------------ the link
+
+def test_link_rates_match_the_probabilities_and_are_seeded() -> None:
+    spec = LinkFaults(drop=0.1, duplicate=0.05, reorder=0.05)
+    link: FaultyLink[int] = FaultyLink(spec, 1, '/vessel_1/odom')
+    n = 20000
+    out = [m for k in range(n) for _, m in link.route(k)] + [m for _, m in link.flush()]
+    c = link.counts
+    assert c['published'] == n
+    for what, p in (('dropped', 0.1), ('duplicated', 0.05)):
+        assert abs(c[what] / n - p) < 4 * np.sqrt(p * (1 - p) / n), (what, c[what])
+    # what went out: every message not dropped, once (twice if duplicated)
+    assert len(out) == n - c['dropped'] + c['duplicated']
+    assert len(set(out)) == n - c['dropped']
+    swaps = sum(1 for a, b in zip(out, out[1:]) if b < a)
+    assert swaps == c['reordered'] > 0.8 * 0.05 * n * 0.85   # each hold is one inversion
+    again: FaultyLink[int] = FaultyLink(spec, 1, '/vessel_1/odom')
+    assert [m for k in range(n) for _, m in again.route(k)] + \
+        [m for _, m in again.flush()] == out
+    other: FaultyLink[int] = FaultyLink(spec, 1, '/vessel_2/odom')
+    assert [m for k in range(200) for _, m in other.route(k)] != out[:200]
+
+
+def test_link_delays_are_within_the_configured_range() -> None:
+    link: FaultyLink[int] = FaultyLink(LinkFaults(delay_s=0.02, jitter_s=0.01), 3, '/t')
+    delays = [d for k in range(1000) for d, _ in link.route(k)]
+    assert min(delays) >= 0.02 and max(delays) <= 0.03 and np.std(delays) > 0.002
+    assert link.counts['delayed'] == 1000
+
+
+def test_velocity_noise_is_seeded_per_vessel_with_the_given_std() -> None:
+    faults = paper_with({'seed': 5, 'velocity_noise_std': [0.01, 0.02, 0.001]}).faults
+    a, b, c = (VelocityNoise(faults, v) for v in ('vessel_1', 'vessel_1', 'vessel_2'))
+    za = np.array([a(np.zeros(3)) for _ in range(20000)])
+    zb = np.array([b(np.zeros(3)) for _ in range(20000)])
+    zc = np.array([c(np.zeros(3)) for _ in range(20000)])
+    assert np.array_equal(za, zb) and not np.array_equal(za, zc)
+    np.testing.assert_allclose(za.std(axis=0), [0.01, 0.02, 0.001], rtol=0.03)
+    assert np.abs(za.mean(axis=0)).max() < 5e-4
+
+
+# ------------------------------------------------------------------------ the inbox
+
+def test_inbox_takes_reordered_samples_and_rejects_stale_and_duplicates() -> None:
+    box = Inbox(Key('vessel_1', 'odom'))
+    a, b, c, x = (np.full(3, v) for v in (1.0, 2.0, 3.0, 9.0))
+    assert box.put(20, b) is None and box.put(10, a) is None          # out of order: fine
+    assert box.put(10, x) == Inbox.DUPLICATE and box.get(10) is a      # first copy kept
+    box.drop_before(30)                       # steps up to 20 consumed; 20 kept for the hold
+    assert box.put(10, x) == Inbox.STALE
+    assert box.put(25, c) is None             # newer than the held sample: still usable
+    assert box.put(26, np.array([np.nan, 0, 0])) == Inbox.NON_FINITE
+    assert box.rejected == Counter({Inbox.DUPLICATE: 1, Inbox.STALE: 1, Inbox.NON_FINITE: 1})
+    assert box.held(40, 20) is c and box.held(40, 10) is None
+
+
+# ------------------------------------------------------------------------ in process
+
+def test_noise_makes_odometry_noisy_but_runs_stay_deterministic() -> None:
+    clean = run_scenario(load_scenario(PAPER).with_overrides(duration_s=2.0))
+    noisy_s = paper_with({'seed': 1, 'velocity_noise_std': [0.01, 0.01, 0.001]})
+    noisy, again = run_scenario(noisy_s), run_scenario(noisy_s)
+    for v in clean:
+        assert np.array_equal(noisy[v].nu, again[v].nu)
+        assert np.array_equal(noisy[v].tau_hat, again[v].tau_hat)
+        assert not np.array_equal(noisy[v].nu, clean[v].nu)
+        # the positions stay those of the physics (noise is in the measurement only) ...
+        assert np.abs(noisy[v].eta - clean[v].eta).max() < 0.05
+        # ... and the noise shows in the reported velocity at its std
+        residual = (noisy[v].nu - clean[v].nu)[:, 0]
+        assert 0.005 < residual.std() < 0.02
+
+
+def test_lockstep_duplicates_and_reordering_change_nothing() -> None:
+    clean = run_scenario(load_scenario(PAPER).with_overrides(duration_s=2.0))
+    messy = run_scenario(paper_with({'seed': 2, 'topics': {
+        '/*/odom': {'duplicate': 0.2, 'reorder': 0.2},
+        '/*/control_wrench': {'reorder': 0.3, 'delay_s': 0.05}}}))
+    for v in clean:
+        for f in ('eta', 'nu', 'tau', 'tau_d', 'tau_hat'):
+            assert np.array_equal(getattr(messy[v], f), getattr(clean[v], f)), (v, f)
+
+
+def test_in_process_run_refuses_loss_and_kills() -> None:
+    with pytest.raises(ConfigError, match='real-time mode') as err:
+        run_scenario(paper_with({'topics': {'/vessel_2/odom': {'drop': 0.1}}}))
+    assert err.value.field == 'faults.topics./vessel_2/odom.drop'
+    with pytest.raises(ConfigError, match='node graph') as err:
+        run_scenario(paper_with({'kill': [{'node': '/vessel_2/observer', 'at_s': 1.0}]}))
+    assert err.value.field == 'faults.kill'
+
+
+# ------------------------------------------------------------------------ the node graph
+
+rclpy = pytest.importorskip('rclpy')
+from conftest import spin_until  # noqa: E402
+from test_nodes import graph, make_nodes  # noqa: E402,F401 (fixture)
+
+from vessel_formation.nodes.base import EXIT_KILLED, EXIT_TIMEOUT  # noqa: E402
+
+
+def _by_name(nodes: list[Any], vessel: str, role: str) -> Any:
+    return next(n for n in nodes if n.vessel == vessel and n.engine.role == role)
+
+
+def test_realtime_graph_survives_lost_late_duplicated_and_reordered_messages(
+        graph, tmp_path) -> None:
+    duration = 4.0
+    path = write_paper_with(tmp_path, {'seed': 9, 'topics': {
+        '/vessel_2/odom': {'drop': 0.1},
+        '/vessel_3/odom': {'delay_s': 0.02, 'jitter_s': 0.02},
+        '/vessel_1/control_wrench': {'duplicate': 0.1, 'reorder': 0.1}}}, duration)
+    nodes, col, ex = graph(path, mode='realtime', rate_factor=2.0)
+    assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
+    assert [n.exit_code for n in nodes] == [0] * len(nodes)
+    n_samples = round(duration * 100) + 1
+    sim2 = _by_name(nodes, 'vessel_2', 'vessel_sim')
+    c2 = sim2.link.counts
+    assert 0.05 * n_samples < c2['dropped'] < 0.2 * n_samples
+    spin_until(ex, lambda: max(col.got[('vessel_2', 'odom')], default=0)
+               >= round(duration * 1e9), 5.0)
+    # every sample that was not dropped arrived (the last one is never faulted)
+    assert len(col.got[('vessel_2', 'odom')]) == c2['published'] + 1 - c2['dropped']
+    ctrl1 = _by_name(nodes, 'vessel_1', 'formation_controller')
+    assert ctrl1.link.counts['duplicated'] > 0 and ctrl1.link.counts['reordered'] > 0
+    sim1 = _by_name(nodes, 'vessel_1', 'vessel_sim')
+    dup = sum(v for k, v in sim1.rejected.items() if 'control_wrench' in k)
+    assert dup >= ctrl1.link.counts['duplicated'] // 2      # counted, not applied twice
+    assert _by_name(nodes, 'vessel_3', 'vessel_sim').link.counts['delayed'] > 0
+    # the estimates stay finite and bounded: below the disturbance bound pi_i after 2 s
+    scenario = load_scenario(path)
+    for v in scenario.vessels:
+        est = col.got[(v, 'disturbance_estimate')]
+        late = [np.linalg.norm(x) for s, x in est.items() if s >= 2e9]
+        assert late and np.isfinite(late).all()
+        assert max(late) < 2 * scenario.vessels[v].disturbance_bound
+    obs2 = _by_name(nodes, 'vessel_2', 'observer')
+    assert obs2.engine.k > n_samples - 1 - c2['dropped'] // 2   # gaps were steps, not stalls
+
+
+def test_realtime_graph_outlives_a_killed_simulator_and_reports_it(graph, tmp_path) -> None:
+    path = write_paper_with(tmp_path, {'kill': [{'node': '/vessel_3/vessel_sim',
+                                                  'at_s': 1.0}], 'hold_timeout_s': 0.3}, 3.0)
+    nodes, _, ex = graph(path, collect=False, mode='realtime', rate_factor=2.0,
+                         input_timeout_s=2.0)
+    assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
+    codes = {(n.vessel, n.engine.role): n.exit_code for n in nodes}
+    assert codes.pop(('vessel_3', 'vessel_sim')) == EXIT_KILLED
+    # vessel_3's own injector, observer and controller have no odometry to run on: they give
+    # up clearly; everybody else finishes the run
+    for role in ('disturbance_injector', 'observer', 'formation_controller'):
+        assert codes.pop(('vessel_3', role)) == EXIT_TIMEOUT
+        waiting = _by_name(nodes, 'vessel_3', role).engine.missing()
+        assert [k.topic for k, _ in waiting] == ['/vessel_3/odom']
+    assert set(codes.values()) == {0}
+    # vessel_2 hears vessel_3: it held its command for hold_timeout_s, then commanded zero
+    degraded = _by_name(nodes, 'vessel_2', 'formation_controller').engine.degraded
+    held = degraded['command held: neighbour odometry stale']
+    zero = degraded['zero command: neighbour odometry stale beyond the hold']
+    assert 20 <= held <= 40 and zero > 50
+
+
+# ------------------------------------------------------------------------ separate processes
+
+def _script(args: list[str], domain: int, timeout: float = 180) -> Any:
+    import os
+    import subprocess
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return subprocess.run(['bash', str(ROOT / 'scripts' / 'run_formation.sh'), *args], env=env,
+                          capture_output=True, text=True, timeout=timeout,
+                          stdin=subprocess.DEVNULL)
+
+
+def test_lockstep_kill_stops_the_run_clearly_with_a_complete_bag(tmp_path, ros_domain) -> None:
+    from vessel_formation.bag import read_run_bag
+    path = write_paper_with(tmp_path, {'kill': [{'node': '/vessel_2/formation_controller',
+                                                  'at_s': 1.0}]}, 3.0)
+    bag = tmp_path / 'bag'
+    proc = _script([str(path), '--out', str(bag), '--timeout', '3'], ros_domain)
+    assert proc.returncode != 0
+    assert 'faults.kill: this node dies at t=1.000 s' in proc.stderr
+    assert 'waiting for /vessel_2/control_wrench at t=1.000 s' in proc.stderr
+    run = read_run_bag(bag)                      # closed and readable, not left half-written
+    t2 = run.tracks['vessel_2']
+    wrench = t2.role_stamps.get('control_wrench', t2.stamp_ns)
+    # every command the controller published before it died, and nothing after
+    assert np.array_equal(wrench, np.arange(100) * 10_000_000)
+    for v, track in run.tracks.items():          # every topic: contiguous from t = 0
+        for stamps in [track.stamp_ns, *track.role_stamps.values()]:
+            assert stamps[0] == 0 and np.all(np.diff(stamps) == 10_000_000), v
+    # ... and equal to the fault-free run over the samples it holds
+    ref = run_scenario(load_scenario(PAPER).with_overrides(duration_s=3.0))
+    n = t2.stamp_ns.size
+    assert 100 <= n <= 102
+    assert np.abs(t2.eta - ref['vessel_2'].eta[:n]).max() <= 1e-12  # psi via the quaternion
+
+
+def test_realtime_faulty_run_records_a_readable_bag_in_stamp_order(tmp_path, ros_domain
+                                                                   ) -> None:
+    from vessel_formation.bag import read_run_bag
+    path = write_paper_with(tmp_path, {'seed': 3, 'topics': {
+        '/vessel_2/odom': {'drop': 0.1, 'duplicate': 0.1, 'reorder': 0.1},
+        '/vessel_1/control_wrench': {'delay_s': 0.02, 'jitter_s': 0.03}}}, 3.0)
+    bag = tmp_path / 'bag'
+    proc = _script([str(path), '--out', str(bag), '--mode', 'realtime', '--rate-factor', '2'],
+                   ros_domain)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert 'faults on /vessel_2/odom:' in proc.stderr
+    run = read_run_bag(bag)
+    odom2 = run.tracks['vessel_2'].stamp_ns
+    assert np.all(np.diff(odom2) > 0) and odom2[-1] == 3_000_000_000
+    assert 0.03 * 301 < 301 - odom2.size < 0.2 * 301        # the dropped ones are missing
+    assert 'not recorded:' in proc.stderr and 'duplicate' in proc.stderr
+    assert run.tracks['vessel_1'].stamp_ns.size == 301       # unfaulted topics: complete
+
+
+def test_lockstep_nodes_refuse_message_loss_at_start_up(ros_context, tmp_path) -> None:
+    from vessel_formation.nodes.base import StartupError
+    path = write_paper_with(tmp_path, {'topics': {'/vessel_2/odom': {'drop': 0.1}}}, 1.0)
+    with pytest.raises(StartupError, match=r'faults.topics./vessel_2/odom.drop.*real-time'):
+        make_nodes(ros_context, path)
