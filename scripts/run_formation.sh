@@ -3,18 +3,23 @@
 #
 #   scripts/run_formation.sh SCENARIO [--duration S] [--out BAG] [--force]
 #                            [--mode lockstep|realtime] [--rate-factor F] [--timeout S]
+#                            [--startup-timeout S] [--vessels V1,V2] [--remote-recorder]
 #
 # Starts vessel_sim, disturbance_injector, observer and formation_controller for every vessel
 # (namespace /<vessel>), plus the recorder with --out; waits for the run to finish; stops every
 # node on Ctrl-C or SIGTERM (no orphans); exits non-zero if any node failed. The scenario is
 # validated before anything starts. Uses the real `ros2` where one exists.
+# A run split across hosts: each host starts only --vessels (comma-separated; '' for none) and
+# the recorder where --out is given, --remote-recorder where it runs elsewhere; every host uses
+# the same scenario, options and ROS_DOMAIN_ID, and the nodes wait for each other at start.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 
-usage() { sed -n '2,10p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,14p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_formation: $*" >&2; exit 2; }
 
 scenario="" out="" force=false duration="" mode=lockstep rate_factor=1.0 timeout=10
+startup_timeout="" vessels="" split=false remote_recorder=false
 while (($#)); do
   case $1 in
     -h|--help) usage; exit 0 ;;
@@ -24,6 +29,10 @@ while (($#)); do
     --mode) mode=${2:?--mode needs a value}; shift 2 ;;
     --rate-factor) rate_factor=${2:?--rate-factor needs a value}; shift 2 ;;
     --timeout) timeout=${2:?--timeout needs a value}; shift 2 ;;
+    --startup-timeout) startup_timeout=${2:?--startup-timeout needs a value}; shift 2 ;;
+    --vessels) (($# >= 2)) || die "--vessels needs a value ('' for none)"
+               vessels=$2 split=true; shift 2 ;;
+    --remote-recorder) remote_recorder=true split=true; shift ;;
     -*) die "unknown option $1 (see --help)" ;;
     *) [[ -z $scenario ]] || die "one scenario only (got $scenario and $1)"; scenario=$1; shift ;;
   esac
@@ -32,6 +41,12 @@ done
 [[ -f $scenario ]] || die "$scenario: no such scenario file"
 if [[ -n $out && -e $out && $force != true ]]; then
   die "$out: exists already (use --force to replace it)"
+fi
+if [[ $remote_recorder == true && -n $out ]]; then
+  die "--remote-recorder and --out exclude each other (the recorder runs where --out is given)"
+fi
+if [[ $split == true && -z ${ROS_DOMAIN_ID:-} ]]; then   # else each host picks its own
+  die "a split run (--vessels, --remote-recorder) needs ROS_DOMAIN_ID set, the same on every host"
 fi
 
 # shellcheck source=scripts/lib/nodes.sh
@@ -42,9 +57,20 @@ work="$(mktemp -d "${TMPDIR:-/tmp}/run_formation.XXXXXX")"
 params="$work/params.yaml"
 plan_args=(--params-out "$params" --mode "$mode" --rate-factor "$rate_factor" --timeout "$timeout")
 [[ -n $duration ]] && plan_args+=(--duration "$duration")
-[[ -n $out ]] && plan_args+=(--recording)
+[[ -n $startup_timeout ]] && plan_args+=(--startup-timeout "$startup_timeout")
+[[ $split == true ]] && plan_args+=(--vessels "$vessels")
+[[ -n $out || $remote_recorder == true ]] && plan_args+=(--recording)
 if ! nodes="$(ros2 run vessel_formation run_plan "$scenario" "${plan_args[@]}")"; then
   rm -rf "$work"; exit 2
+fi
+if [[ -z $nodes && -z $out ]]; then
+  rm -rf "$work"; die "--vessels '': nothing to start on this host (no vessel, no --out)"
+fi
+if [[ $split == true ]]; then   # say what this host starts and how it looks for the others
+  here="${vessels:-no vessel}${out:+ + recorder}"
+  disc="ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE"
+  disc+="${ROS_STATIC_PEERS:+ ROS_STATIC_PEERS=$ROS_STATIC_PEERS}"
+  echo "run_formation: split run, this host: $here; the rest joins from other hosts ($disc)" >&2
 fi
 
 NODES_PROG=run_formation NODES_WORK="$work"
@@ -57,12 +83,22 @@ if [[ -n $out ]]; then
     --params-file "$params" "${rec_args[@]}"
 fi
 while read -r ns exe; do
-  nodes_start "$ns/$exe" ros2 run vessel_formation "$exe" --ros-args -r "__ns:=$ns" --params-file "$params"
+  [[ -n $ns ]] || continue
+  nodes_start "$ns/$exe" ros2 run vessel_formation "$exe" --ros-args -r "__ns:=$ns" \
+    --params-file "$params"
 done <<<"$nodes"
 
 failed=0
 nodes_wait "$timeout" || failed=1
 rm -rf "$work"
-if ((failed != 0)); then exit 1; fi
+if ((failed != 0)); then
+  if [[ $split == true ]]; then
+    echo "run_formation: this host ran part of a split run ($here); if its nodes gave up" \
+      "waiting for the rest of the run, start it on the other hosts with the same scenario" \
+      "and options, and check that discovery reaches them ($disc;" \
+      "README: \"Running across several hosts\")" >&2
+  fi
+  exit 1
+fi
 [[ -n $out ]] && echo "run_formation: recorded $out" >&2
 exit 0

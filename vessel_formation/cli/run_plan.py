@@ -3,6 +3,10 @@
 Writes the ROS params file every node of the run reads (``--ros-args --params-file``) and
 prints one line per node to start: ``<namespace> <executable>``. ``scripts/run_formation.sh``
 uses it so that a bad scenario is reported before any node starts.
+
+``--vessels`` limits the printed nodes to some vessels, for a run split across hosts: every
+host plans the same run (same scenario and options, so the same params and the same start
+barrier count) and starts only its share.
 """
 from __future__ import annotations
 
@@ -20,17 +24,41 @@ from vessel_formation.lockstep import ENGINES
 from vessel_formation.scenario import load_scenario
 
 
+def parse_vessels(text: str) -> list[str]:
+    """``--vessels`` text: comma-separated vessel names, '' for none; duplicates rejected."""
+    names = [name.strip() for name in text.split(',')] if text.strip() else []
+    if any(not name for name in names):
+        raise ConfigError('--vessels', 'expects comma-separated vessel names', value=text)
+    if len(set(names)) != len(names):
+        raise ConfigError('--vessels', 'names a vessel twice', value=text)
+    return names
+
+
 def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_factor: float,
-         input_timeout_s: float, recording: bool) -> tuple[dict[str, Any], list[str]]:
-    """The params file content and the ``<namespace> <executable>`` lines."""
+         input_timeout_s: float, recording: bool, startup_timeout_s: float | None = None,
+         vessels: list[str] | None = None) -> tuple[dict[str, Any], list[str]]:
+    """The params file content and the ``<namespace> <executable>`` lines.
+
+    The params describe the whole run whichever ``vessels`` (default: all) this host starts,
+    so that hosts which plan the same run agree on every parameter and the barrier count.
+    """
     scenario = load_scenario(scenario_file).with_overrides(duration_s=duration_s)
+    if vessels is None:
+        vessels = list(scenario.vessels)
+    unknown = [v for v in vessels if v not in scenario.vessels]
+    if unknown:
+        raise ConfigError('--vessels', f'not a vessel of the scenario; valid: '
+                          f'{", ".join(scenario.vessels)}', value=','.join(unknown),
+                          source=str(scenario_file))
     common = {'scenario_file': str(scenario_file.resolve()), 'mode': mode,
               'rate_factor': rate_factor, 'input_timeout_s': input_timeout_s,
               'recording': recording, 'duration_s': scenario.duration_s}
+    if startup_timeout_s is not None:
+        common['startup_timeout_s'] = startup_timeout_s
     params: dict[str, Any] = {'/**': {'ros__parameters': common}}
     clock_vessel = scenario.graph.leader
     params[f'/{clock_vessel}/vessel_sim'] = {'ros__parameters': {'publish_clock': True}}
-    nodes = [f'/{v} {role}' for v in scenario.vessels for role in ENGINES]
+    nodes = [f'/{v} {role}' for v in scenario.vessels if v in vessels for role in ENGINES]
     return params, nodes
 
 
@@ -45,17 +73,28 @@ def _main(argv: list[str]) -> int:
                    help='realtime mode: simulated seconds per wall second')
     p.add_argument('--timeout', type=float, default=10.0,
                    help='input timeout of every node [s, wall time]')
-    p.add_argument('--recording', action='store_true', help='a recorder will join the run')
+    p.add_argument('--startup-timeout', type=float, metavar='S',
+                   help='startup timeout of every node [s, wall time]; default: the nodes\'')
+    p.add_argument('--recording', action='store_true',
+                   help='a recorder will join the run (on this host or another)')
+    p.add_argument('--vessels', metavar='V1,V2',
+                   help='print only these vessels\' nodes (a run split across hosts); '
+                        "'' for none")
     args = p.parse_args(argv)
     if args.rate_factor <= 0:
         raise ConfigError('--rate-factor', 'must be > 0', value=args.rate_factor)
     if args.timeout <= 0:
         raise ConfigError('--timeout', 'must be > 0', value=args.timeout)
+    if args.startup_timeout is not None and not args.startup_timeout > 0:
+        raise ConfigError('--startup-timeout', 'must be > 0', value=args.startup_timeout)
+    vessels = None if args.vessels is None else parse_vessels(args.vessels)
     params, nodes = plan(args.scenario, duration_s=args.duration, mode=args.mode,
                          rate_factor=args.rate_factor, input_timeout_s=args.timeout,
-                         recording=args.recording)
+                         recording=args.recording, startup_timeout_s=args.startup_timeout,
+                         vessels=vessels)
     args.params_out.write_text(yaml.safe_dump(params, sort_keys=False), encoding='utf-8')
-    print('\n'.join(nodes))
+    if nodes:
+        print('\n'.join(nodes))
     return 0
 
 
