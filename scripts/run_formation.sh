@@ -4,22 +4,24 @@
 #   scripts/run_formation.sh SCENARIO [--duration S] [--out BAG] [--force]
 #                            [--mode lockstep|realtime] [--rate-factor F] [--timeout S]
 #                            [--startup-timeout S] [--vessels V1,V2] [--remote-recorder]
+#                            [--process-per node|vessel]
 #
 # Starts vessel_sim, disturbance_injector, observer and formation_controller for every vessel
 # (namespace /<vessel>), plus the recorder with --out; waits for the run to finish; stops every
 # node on Ctrl-C or SIGTERM (no orphans); exits non-zero if any node failed. The scenario is
-# validated before anything starts. Uses the real `ros2` where one exists.
+# validated before anything starts. Uses the real `ros2` where one exists. --process-per vessel
+# runs a vessel's four nodes in one `vessel_nodes` process (same nodes, topics and numbers).
 # A run split across hosts: each host starts only --vessels (comma-separated; '' for none) and
 # the recorder where --out is given, --remote-recorder where it runs elsewhere; every host uses
 # the same scenario, options and ROS_DOMAIN_ID, and the nodes wait for each other at start.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 
-usage() { sed -n '2,14p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_formation: $*" >&2; exit 2; }
 
 scenario="" out="" force=false duration="" mode=lockstep rate_factor=1.0 timeout=10
-startup_timeout="" vessels="" split=false remote_recorder=false
+startup_timeout="" vessels="" split=false remote_recorder=false process_per=node
 while (($#)); do
   case $1 in
     -h|--help) usage; exit 0 ;;
@@ -33,6 +35,7 @@ while (($#)); do
     --vessels) (($# >= 2)) || die "--vessels needs a value ('' for none)"
                vessels=$2 split=true; shift 2 ;;
     --remote-recorder) remote_recorder=true split=true; shift ;;
+    --process-per) process_per=${2:?--process-per needs a value}; shift 2 ;;
     -*) die "unknown option $1 (see --help)" ;;
     *) [[ -z $scenario ]] || die "one scenario only (got $scenario and $1)"; scenario=$1; shift ;;
   esac
@@ -55,7 +58,8 @@ nodes_env "$ROOT"
 
 work="$(mktemp -d "${TMPDIR:-/tmp}/run_formation.XXXXXX")"
 params="$work/params.yaml"
-plan_args=(--params-out "$params" --mode "$mode" --rate-factor "$rate_factor" --timeout "$timeout")
+plan_args=(--params-out "$params" --mode "$mode" --rate-factor "$rate_factor" --timeout "$timeout"
+           --process-per "$process_per")
 [[ -n $duration ]] && plan_args+=(--duration "$duration")
 [[ -n $startup_timeout ]] && plan_args+=(--startup-timeout "$startup_timeout")
 [[ $split == true ]] && plan_args+=(--vessels "$vessels")

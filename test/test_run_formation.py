@@ -203,3 +203,22 @@ def yaml_counts(bag: Path) -> dict[str, int]:
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     return {t['topic_metadata']['name']: t['message_count']
             for t in info['topics_with_message_count']}
+
+
+def test_process_per_vessel_gives_the_same_bag(tmp_path: Path, ros_domain: int) -> None:
+    from vessel_formation.cli.run_plan import plan
+    _, lines = plan(PAPER, duration_s=1.0, mode='lockstep', rate_factor=1.0,
+                    input_timeout_s=10.0, recording=True, process_per='vessel')
+    assert lines == ['/vessel_1 vessel_nodes', '/vessel_2 vessel_nodes', '/vessel_3 vessel_nodes']
+    env, tag = _tagged_env(ros_domain)
+    out, ref = tmp_path / 'per_vessel', tmp_path / 'ref'
+    proc = _run([str(PAPER), '--duration', '1', '--out', str(out), '--process-per', 'vessel'],
+                env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert _wait_gone(tag, 5.0) == []
+    assert simulate.main([str(PAPER), '--duration', '1', '--out', str(ref), '--quiet']) == 0
+    ra, rr = read_run_bag(out), read_run_bag(ref)
+    for v in rr.tracks:
+        for f in FIELDS:
+            x, z = getattr(ra.tracks[v], f), getattr(rr.tracks[v], f)
+            assert x.shape == z.shape and np.abs(x - z).max() <= 1e-12, (v, f)

@@ -36,13 +36,17 @@ def parse_vessels(text: str) -> list[str]:
 
 def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_factor: float,
          input_timeout_s: float, recording: bool, startup_timeout_s: float | None = None,
-         vessels: list[str] | None = None) -> tuple[dict[str, Any], list[str]]:
+         vessels: list[str] | None = None,
+         process_per: str = 'node') -> tuple[dict[str, Any], list[str]]:
     """The params file content and the ``<namespace> <executable>`` lines.
 
     The params describe the whole run whichever ``vessels`` (default: all) this host starts,
     so that hosts which plan the same run agree on every parameter and the barrier count.
+    ``process_per='vessel'`` starts a vessel's four nodes in one ``vessel_nodes`` process.
     """
     scenario = load_scenario(scenario_file).with_overrides(duration_s=duration_s)
+    if mode == 'lockstep':
+        scenario.faults.check_lockstep(str(scenario_file))
     if vessels is None:
         vessels = list(scenario.vessels)
     unknown = [v for v in vessels if v not in scenario.vessels]
@@ -58,7 +62,8 @@ def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_facto
     params: dict[str, Any] = {'/**': {'ros__parameters': common}}
     clock_vessel = scenario.graph.leader
     params[f'/{clock_vessel}/vessel_sim'] = {'ros__parameters': {'publish_clock': True}}
-    nodes = [f'/{v} {role}' for v in scenario.vessels if v in vessels for role in ENGINES]
+    roles = list(ENGINES) if process_per == 'node' else ['vessel_nodes']
+    nodes = [f'/{v} {role}' for v in scenario.vessels if v in vessels for role in roles]
     return params, nodes
 
 
@@ -80,6 +85,9 @@ def _main(argv: list[str]) -> int:
     p.add_argument('--vessels', metavar='V1,V2',
                    help='print only these vessels\' nodes (a run split across hosts); '
                         "'' for none")
+    p.add_argument('--process-per', choices=('node', 'vessel'), default='node',
+                   help='one process per node (default) or per vessel (its four nodes in one '
+                        '`vessel_nodes` process: fewer processes, same graph and numbers)')
     args = p.parse_args(argv)
     if args.rate_factor <= 0:
         raise ConfigError('--rate-factor', 'must be > 0', value=args.rate_factor)
@@ -91,7 +99,7 @@ def _main(argv: list[str]) -> int:
     params, nodes = plan(args.scenario, duration_s=args.duration, mode=args.mode,
                          rate_factor=args.rate_factor, input_timeout_s=args.timeout,
                          recording=args.recording, startup_timeout_s=args.startup_timeout,
-                         vessels=vessels)
+                         vessels=vessels, process_per=args.process_per)
     args.params_out.write_text(yaml.safe_dump(params, sort_keys=False), encoding='utf-8')
     if nodes:
         print('\n'.join(nodes))

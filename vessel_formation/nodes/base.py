@@ -482,7 +482,7 @@ class EngineNode(Node):
             if self._now() - self._t_start > self.startup_timeout_s:
                 why = '; '.join(gaps) if gaps else self.barrier.status()
                 self._finish(EXIT_TIMEOUT, 'the graph did not connect within '
-                             f'{self.startup_timeout_s:g} s: {why}')
+                             f'{self.startup_timeout_s:g} s: waiting for {why}')
             return
         self._ready = True
         self._cpu_ready = time.process_time()
