@@ -59,15 +59,16 @@ def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
     result = json.loads(out.out)
     assert result['dds_round_trips_per_s'] > 0
     assert result['pair_cpu_us_per_delivery']['lean'] > 0
-    rows = {r['mode']: r for r in result['node_graph']}
-    assert set(rows) == {'in_process', 'in_process_rclpy', 'multi_process'}
+    assert {r['mode'] for r in result['node_graph']} == {'in_process', 'multi_process'}
+    rows = {r['variant']: r for r in result['node_graph']}
+    assert set(rows) == {'core', 'rclpy_one_process', 'process_per_node', 'process_per_vessel'}
     for mode, row in rows.items():
         assert row['n'] == 3 and row['edges'] == 4, row
         assert row['steps'] == 50
         assert row['steps_per_s'] > 0 and row['real_time_factor'] > 0, row
         assert row['real_time_factor'] == pytest.approx(row['steps_per_s'] / 100.0)
-    assert rows['multi_process']['deliveries_per_step'] == rows['in_process_rclpy'][
-        'deliveries_per_step'] > 0
+    assert rows['process_per_node']['deliveries_per_step'] == rows['rclpy_one_process'][
+        'deliveries_per_step'] == rows['process_per_vessel']['deliveries_per_step'] > 0
     core = result['core_step_us_per_vessel']
     assert core['n'] == 3 and core['us']['total'] > 0
     assert core['us']['total'] == pytest.approx(sum(
@@ -76,10 +77,13 @@ def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
     assert {'vessel_sim', 'observer', 'formation_controller', 'disturbance_injector',
             'recorder'} <= set(mem)
     assert all(v > 1.0 for v in mem.values())
-    assert rows['multi_process']['memory']['per_executable']['vessel_sim']['processes'] == 3
+    assert rows['process_per_node']['memory']['per_executable']['vessel_sim']['processes'] == 3
+    assert rows['process_per_vessel']['memory']['per_executable']['vessel_nodes'][
+        'processes'] == 3
     assert result['reestimate']['command_x_real_time'] > 0
     assert result['reestimate']['estimate_messages_per_s'] > 0
-    assert set(result['scaling']) == set(rows)
+    assert set(result['scaling']) == {'in_process', 'in_process_rclpy', 'multi_process',
+                                      'multi_process_per_vessel'}
     assert 'N-vessel sweep' in out.err                     # the table goes to stderr
 
 

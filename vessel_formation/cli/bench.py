@@ -20,6 +20,12 @@ On this machine, in one command (medians of ``--repeat``):
      process, one ``SingleThreadedExecutor``, talking over DDS;
    * ``multi_process``: ``scripts/run_formation.sh``: every node its own ``ros2 run``
      process (4 N + 1 nodes), lock-step, recording on;
+   * ``multi_process_per_vessel``: the same with ``--process-per vessel``: one
+     ``vessel_nodes`` process per vessel (N + 1 processes, the same nodes and topics);
+
+   In the JSON each row's ``mode`` is ``in_process`` or ``multi_process`` and its
+   ``variant`` says which (``core``, ``rclpy_one_process``, ``process_per_node``,
+   ``process_per_vessel``);
 
    with, per row, the cost per step divided by N + E (E = directed graph edges, so
    N + E counts the vessels and the odometry streams the controllers take), and where that
@@ -176,7 +182,7 @@ def _pair(role: str, count: int, domain: int, lean: bool) -> dict[str, Any]:
 BEND_FACTOR = 1.25
 #: executables whose memory is summarised (node processes of a run)
 NODE_EXECUTABLES = ('vessel_sim', 'disturbance_injector', 'observer', 'formation_controller',
-                    'recorder')
+                    'recorder', 'vessel_nodes')
 WRAPPER = 'ros2 run (wrapper)'
 
 
@@ -278,7 +284,8 @@ def _bag_wall_phase(bag: Path) -> float | None:
 
 
 def _graph_run(scenario_file: Path, duration: float | None, domain: int, *,
-               mem_interval: float = 1.0, timeout_s: float = 10.0) -> dict[str, Any]:
+               mem_interval: float = 1.0, timeout_s: float = 10.0,
+               process_per: str = 'node') -> dict[str, Any]:
     """One run of ``scripts/run_formation.sh`` (multi-process, recording on), measured."""
     from vessel_formation.bag import read_run_bag
     from vessel_formation.scenario import load_scenario
@@ -288,7 +295,8 @@ def _graph_run(scenario_file: Path, duration: float | None, domain: int, *,
         out = Path(tmp) / 'bench'
         cmd = ['bash', str(ROOT / 'scripts' / 'run_formation.sh'), str(scenario_file),
                '--duration', repr(scenario.duration_s), '--out', str(out),
-               '--timeout', repr(timeout_s)]
+               '--timeout', repr(timeout_s), '--process-per', process_per,
+               '--startup-timeout', repr(STARTUP_TIMEOUT_S)]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         errlog = Path(tmp) / 'stderr.txt'
         with open(errlog, 'w') as err, open(os.devnull, 'w') as devnull:
@@ -502,11 +510,11 @@ def _graph_row(n: int, edges: int, mode: str, scenario: Any, runs: list[dict[str
             for k in runs[0]['core_us_per_vessel_step']}
     else:
         per_step = deliveries_per_step(scenario, recording=True)
-        cpu_key = 'cpu_s_all_processes' if mode == 'multi_process' else 'cpu_s'
+        cpu_key = 'cpu_s_all_processes' if MODE_FAMILY[mode] == 'multi_process' else 'cpu_s'
         row.update(deliveries_per_step=per_step,
                    cpu_us_per_delivery=1e6 * med(cpu_key) / (per_step * runs[0]['steps']),
                    recording=True)
-    if mode == 'multi_process':
+    if MODE_FAMILY[mode] == 'multi_process':
         row['wall_total_s'] = med('wall_total_s')
         row['memory'] = max((r['memory'] for r in runs),
                             key=lambda m: m['node_max_mb'] or 0.0)
@@ -561,7 +569,12 @@ def _reestimate_rate(duration_s: float, repeat: int, work: Path,
 
 # ---------------------------------------------------------------------- command line
 
-MODES = ('in_process', 'in_process_rclpy', 'multi_process')
+MODES = ('in_process', 'in_process_rclpy', 'multi_process', 'multi_process_per_vessel')
+#: JSON ``mode`` of each sweep mode (the variant is kept in ``variant``)
+MODE_FAMILY = {'in_process': 'in_process', 'in_process_rclpy': 'in_process',
+               'multi_process': 'multi_process', 'multi_process_per_vessel': 'multi_process'}
+#: large graphs (97 processes for N = 24) take long to discover each other on 2 cores
+STARTUP_TIMEOUT_S = 120.0
 
 
 def _int_list(text: str) -> list[int]:
@@ -661,10 +674,11 @@ def _measure_sweep(args: argparse.Namespace, domain: int, work: Path) -> list[di
                 for rep in range(args.repeat):
                     _say(f'N = {n} ({edges} edges), {mode}, repetition {rep + 1}/'
                          f'{args.repeat}')
-                    if mode == 'multi_process':
-                        runs.append(_graph_run(path, None, domain,
-                                               mem_interval=args.mem_interval,
-                                               timeout_s=args.timeout))
+                    if MODE_FAMILY[mode] == 'multi_process':
+                        runs.append(_graph_run(
+                            path, None, domain, mem_interval=args.mem_interval,
+                            timeout_s=args.timeout,
+                            process_per='vessel' if mode.endswith('per_vessel') else 'node'))
                     else:
                         runs.append(_worker('core' if mode == 'in_process' else 'rclpy',
                                             path, domain))
@@ -703,16 +717,16 @@ def _table(result: dict[str, Any], rows: dict[str, list[float]]) -> str:
         lines += ['', f"N-vessel sweep ({result['sweep']['topology']} graph, "
                   f"{result['sweep']['shape']}, {result['sweep']['rate_hz']:g} Hz, "
                   f"{result['sweep']['duration_s']:g} s simulated, lock-step)",
-                  f"{'N':>3} {'edges':>5}  {'mode':<17}{'steps/s':>9}{'x real':>8}"
+                  f"{'N':>3} {'edges':>5}  {'mode':<25}{'steps/s':>9}{'x real':>8}"
                   f"{'us/step':>10}{'us/(N+E)':>10}{'deliv':>7}{'peak MB/node':>14}"]
         for r in sweep:
             if r.get('steps_per_s') is None:
-                lines.append(f"{r['n']:>3} {r['edges']:>5}  {r['mode']:<17}   failed: "
+                lines.append(f"{r['n']:>3} {r['edges']:>5}  {r['mode']:<25}   failed: "
                              f"{r['error'].splitlines()[0][:50]}")
                 continue
             mem = (r['memory']['node_max_mb'] if 'memory' in r
                    else r.get('peak_rss_mb_per_node'))
-            lines.append(f"{r['n']:>3} {r['edges']:>5}  {r['mode']:<17}"
+            lines.append(f"{r['n']:>3} {r['edges']:>5}  {r['mode']:<25}"
                          f"{r['steps_per_s']:>9.0f}{r['real_time_factor']:>8.2f}"
                          f"{r['us_per_step']:>10.0f}{r['us_per_step_per_n_plus_edges']:>10.1f}"
                          f"{r.get('deliveries_per_step', '-'):>7}"
@@ -817,11 +831,12 @@ def _main(argv: list[str]) -> int:
         first = min(core, key=lambda r: r['n'])
         result['core_step_us_per_vessel'] = {'n': first['n'],
                                              'us': first['core_us_per_vessel_step']}
-    n12 = [r for r in sweep if r['mode'] == 'multi_process' and r['n'] == 12]
-    if n12 and n12[0].get('real_time_factor'):
+    n12 = {r['mode']: r['real_time_factor'] for r in sweep
+           if MODE_FAMILY.get(r['mode']) == 'multi_process' and r['n'] == 12
+           and r.get('real_time_factor')}
+    if n12:
         result['target_n12_multi_process'] = {
-            'real_time_factor': n12[0]['real_time_factor'],
-            'met': n12[0]['real_time_factor'] >= 2.0}
+            'real_time_factor': n12, 'target': 2.0, 'met': max(n12.values()) >= 2.0}
     peaks: dict[str, float] = {}
     for r in node_graph:
         for exe, m in (r.get('memory') or {}).get('per_executable', {}).items():
@@ -829,6 +844,11 @@ def _main(argv: list[str]) -> int:
     if peaks:
         result['peak_memory_per_node_mb'] = peaks
     print(_table(result, rows), file=sys.stderr if args.json else sys.stdout)
+    for r in node_graph:                 # the JSON schema: mode in_process | multi_process
+        r['variant'] = {'in_process': 'core', 'in_process_rclpy': 'rclpy_one_process',
+                        'multi_process': 'process_per_node',
+                        'multi_process_per_vessel': 'process_per_vessel'}[r['mode']]
+        r['mode'] = MODE_FAMILY[r['mode']]
     if args.json:
         print(json.dumps(result))
     return 0
