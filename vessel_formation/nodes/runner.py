@@ -9,8 +9,10 @@ pytest integration tests do that), where rclpy timers call the same periodic che
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -85,6 +87,27 @@ class LeanLoop:
         self._ws.destroy_when_not_in_use()
 
 
+#: the longest a node process may take to tear DDS down once its work is done [s]
+TEARDOWN_TIMEOUT_S = 5.0
+
+
+def _teardown_guard(status: int) -> None:
+    """Exit with ``status`` if DDS teardown hangs.
+
+    Fast DDS 2.14 can deadlock while destroying a participant when others leave at the same
+    moment (main thread spinning in ``DomainParticipant::set_listener``, a discovery thread
+    waiting on its mutex: seen once when a whole run ended together; eProsima/Fast-DDS has
+    several such reports). By then the node's outputs are delivered and any bag is closed,
+    so the process leaves instead of hanging the run."""
+    def leave() -> None:
+        print(f'warning: DDS teardown took over {TEARDOWN_TIMEOUT_S:g} s; exiting',
+              file=sys.stderr, flush=True)
+        os._exit(status)
+    timer = threading.Timer(TEARDOWN_TIMEOUT_S, leave)
+    timer.daemon = True
+    timer.start()
+
+
 def make_executor(context: Any) -> Any:
     """An executor for nodes spun together in one process (tests, tools)."""
     return SingleThreadedExecutor(context=context)
@@ -125,6 +148,7 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
         rclpy.init(args=args)
     nodes: list[Any] = []
     loop = None
+    status = EXIT_INTERRUPTED
     try:
         for factory in factories:
             nodes.append(factory())
@@ -137,10 +161,12 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
         loop = LeanLoop(nodes)
         loop.run()
         codes = [int(n.exit_code) for n in nodes]
-        return next((c for c in codes if c != 0), 0)
+        status = next((c for c in codes if c != 0), 0)
+        return status
     except StartupError as err:
         print(f'error: {err}', file=sys.stderr)
-        return EXIT_BAD_PARAMETER
+        status = EXIT_BAD_PARAMETER
+        return status
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_INTERRUPTED
     except RCLError:
@@ -151,6 +177,7 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
         for node in nodes:
             if on_exit is not None:
                 on_exit(node)
+        _teardown_guard(status)
         if loop is not None:
             loop.destroy()
         for node in nodes:
