@@ -4,12 +4,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import yaml
 
-from vessel_formation.bag import RunBag
-from vessel_formation.errors import BagError
+from vessel_formation.bag import MAX_BAG_YAML_BYTES, RunBag
 from vessel_formation.metrics import (DEFAULT_SS_START_S, DEFAULT_TOL_N, estimation_metrics,
                                       formation_metrics)
+from vessel_formation.validate import load_yaml_text
 
 
 def format_metric(x: Any, spec: str) -> str:
@@ -23,10 +22,8 @@ def scenario_config(run: RunBag) -> dict[str, Any] | None:
     """The effective scenario recorded in the bag, as plain data (None if absent)."""
     if not run.scenario_yaml:
         return None
-    try:
-        cfg = yaml.safe_load(run.scenario_yaml)
-    except yaml.YAMLError as err:
-        raise BagError(f'{run.path}: the recorded scenario is not valid YAML') from err
+    cfg = load_yaml_text(run.scenario_yaml, source=f'{run.path} (recorded scenario)',
+                         what='the recorded scenario', max_bytes=MAX_BAG_YAML_BYTES)
     return cfg if isinstance(cfg, dict) else None
 
 

@@ -26,6 +26,7 @@ class ConfigError(VesselFormationError, ValueError):
         self.field = field
         self.problem = problem
         self.value = None if value is _MISSING else value
+        self._value = value                     # _MISSING when no value was given
         self.source = source
         text = f'{field}: {problem}'
         if value is not _MISSING:
@@ -38,10 +39,7 @@ class ConfigError(VesselFormationError, ValueError):
         """Return the same error, now naming the file it came from."""
         if self.source:
             return self
-        kwargs: dict[str, Any] = {'source': source}
-        if self.value is not None:
-            kwargs['value'] = self.value
-        return ConfigError(self.field, self.problem, **kwargs)
+        return ConfigError(self.field, self.problem, value=self._value, source=source)
 
 
 class BagError(VesselFormationError):

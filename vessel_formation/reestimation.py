@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from vessel_formation.analysis import scenario_config
 from vessel_formation.bag import RunBag, VesselTrack
 from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import stamp_to_s
@@ -176,11 +177,7 @@ def _recorded(run: RunBag) -> tuple[Scenario | None, dict[str, Any] | None]:
     (None, None) when the bag records none."""
     if not run.scenario_yaml:
         return None, None
-    try:
-        cfg = yaml.safe_load(run.scenario_yaml)
-    except yaml.YAMLError as err:
-        raise ConfigError('(recorded scenario)', f'not valid YAML: {err}',
-                          source=str(run.path)) from err
+    cfg = scenario_config(run)
     if isinstance(cfg, dict) and REESTIMATE_KEY in cfg and 'graph' not in cfg:
         return None, cfg
     try:

@@ -75,7 +75,10 @@ nodes_wait() {
         failed=1
         trap 'echo "$NODES_PROG: nodes still running after a failure; stopping them" >&2;
               nodes_stop_all; rm -rf "$NODES_WORK"; exit 1' USR1
-        ( sleep "$(( ${timeout_s%.*} + 15 ))"; kill -USR1 $$ ) 2>/dev/null &
+        # the subshell takes its sleep with it when stopped (no orphaned sleep left behind)
+        ( trap 'kill "$sp" 2>/dev/null; exit 0' TERM
+          sleep "$(( ${timeout_s%.*} + 15 ))" & sp=$!
+          wait "$sp" && kill -USR1 $$ ) 2>/dev/null &
         watchdog=$!
       fi
     fi
