@@ -21,6 +21,8 @@ EXECUTABLES = {
     'bag_player': 'vessel_formation.nodes.bag_player:main',
     'bench': 'vessel_formation.cli.bench:main',
     'generate': 'vessel_formation.cli.generate:main',
+    'study': 'vessel_formation.cli.study:main',
+    'vessel_nodes': 'vessel_formation.nodes.vessel_nodes:main',
 }
 
 setup(

@@ -1,33 +1,63 @@
 #!/usr/bin/env bash
-# The project's main job: bash scripts/reproduce_paper.sh [paper_table options, e.g. --jobs 1]
+# The project's main job: bash scripts/reproduce_paper.sh [--jobs N]
 #
-# 1. runs the paper's three-vessel scenario (TSMO (31), 100 Hz, 60 s) through the node graph:
-#    every node its own `ros2 run` process, lock-step, recorded to results/paper/graph_tsmo;
-# 2. prints that bag's report (estimation and formation metrics) and writes its figures and
-#    report.md to results/paper/figures/graph_tsmo/;
-# 3. reproduces Table I (the four estimators) and the Section IV-B ke2 study from recorded
-#    bags (results/paper/table1_*, ivb_*), printed beside the paper's values and written to
-#    results/paper/paper_table.md and .json.
-# Sets the checkout up on first use.
+# Every run goes through the node graph (scripts/run_formation.sh: every node its own
+# `ros2 run` process, lock-step, recorded to an MCAP bag); every table is read back from the
+# bags of this run.
+# 1. the paper's three-vessel scenario (TSMO (31), 100 Hz, 60 s), recorded to
+#    results/paper/graph_tsmo;
+# 2. that bag's report (estimation and formation metrics), figures and report.md in
+#    results/paper/figures/graph_tsmo/;
+# 3. Table I (the four estimators, 60 s) and the Section IV-B ke2 study (10 random ke2, each
+#    with (31) and (19): 20 runs of 15 s) beside the paper's values: results/paper/paper_table.md and .json;
+# 4. the "beyond the paper" studies (feed-forward, sample rate, velocity noise, Theorem 2's
+#    bound): bags, result.json, figures and report.md in results/studies/.
+# --jobs N runs N node graphs at once (default 1: on 2 cores, 2 at once were no faster).
+# Sets the checkout up on first use. Prints progress and the wall time of each step.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
+
+jobs=()
+while (($#)); do
+  case $1 in
+    --jobs) jobs=(--jobs "${2:?--jobs needs a value}"); shift 2 ;;
+    -h|--help) sed -n '2,17p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    *) echo "reproduce_paper: unknown option $1 (see --help)" >&2; exit 2 ;;
+  esac
+done
 
 bash "$ROOT/scripts/setup.sh"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-80}"
 # shellcheck source=scripts/env.sh
 source "$ROOT/scripts/env.sh"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# the graph runs of steps 3-4 use ROS domains base .. base + jobs - 1 (default 60)
+domain_base="${VESSEL_FORMATION_DOMAIN_BASE:-60}"
 
 cd "$ROOT"
 out="$ROOT/results/paper"
-mkdir -p "$out"
+studies="$ROOT/results/studies"
+mkdir -p "$out" "$studies"
 scenario="$ROOT/config/paper_formation.yaml"
+t_start=$SECONDS
+step_done() { echo "== $1 done after $((SECONDS - t_start)) s" >&2; }
 
 echo "== 1. the paper scenario through the node graph (one process per node, recorded)" >&2
 bash "$ROOT/scripts/run_formation.sh" "$scenario" --out "$out/graph_tsmo" --force
+step_done 1
 
 echo "== 2. report of $out/graph_tsmo (figures in $out/figures/graph_tsmo)" >&2
 ros2 run vessel_formation report "$out/graph_tsmo" --out "$out/figures"
+step_done 2
 
-echo "== 3. Table I and Section IV-B from recorded runs" >&2
-ros2 run vessel_formation paper_table --scenario "$scenario" --out "$out" --force "$@"
+echo "== 3. Table I and Section IV-B, every run through the node graph" >&2
+ros2 run vessel_formation paper_table --scenario "$scenario" --out "$out" --runner graph \
+  --ke2-duration 15 --domain-base "$domain_base" --force "${jobs[@]}"
+step_done 3
+
+echo "== 4. beyond the paper: feed-forward, sample rate, noise, Theorem 2 bound" >&2
+ros2 run vessel_formation study all --scenario "$scenario" --out "$studies" --runner graph \
+  --domain-base "$domain_base" --force "${jobs[@]}"
+step_done 4
+echo "reproduce_paper: total wall time $((SECONDS - t_start)) s; reports: $out/paper_table.md," \
+  "$out/figures/graph_tsmo/report.md, $studies/report.md" >&2

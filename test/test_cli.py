@@ -143,7 +143,8 @@ def test_report_table_names_every_vessel(paper_bag: Path,
 def test_paper_table_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / 'paper'
     assert paper_table.main(['--scenario', str(PAPER), '--out', str(out), '--duration', '1',
-                             '--ke2-runs', '2', '--jobs', '2', '--json']) == 0
+                             '--ke2-runs', '2', '--jobs', '2', '--runner', 'inprocess',
+                             '--json']) == 0
     result = json.loads(capsys.readouterr().out)
     assert set(result['table1']) == {'tsmo', 'ftdo', 'ecdo', 'nonlinear'}
     assert len(result['ivb']['runs']) == 4
@@ -152,4 +153,14 @@ def test_paper_table_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str
     for entry in result['table1'].values():
         assert (Path(entry['bag']) / 'metadata.yaml').is_file()
     assert (out / 'paper_table.md').read_text().startswith('# Table I')
+    assert result['runner'] == 'inprocess' and result['ivb_duration_s'] == 1.0
     shutil.rmtree(out)
+
+
+def test_paper_table_bad_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / 'paper'
+    assert paper_table.main(['--scenario', str(PAPER), '--out', str(out), '--duration', '1',
+                             '--ke2-runs', '1', '--jobs', '0', '--runner', 'inprocess']) == 2
+    assert '--jobs' in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        paper_table.main(['--runner', 'nosuch'])

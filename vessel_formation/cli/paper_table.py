@@ -4,27 +4,30 @@ Runs the paper scenario once per estimator ((31) tsmo, (30) nonlinear, FTDO, ECD
 Section IV-B, once per random ke2 >= pi_i with (31) and with its sign version (19); records
 every run to a bag, reads the metrics back from the bags, and prints them beside the paper's
 published values. Nothing here is tuned to the paper: the paper's numbers are only printed.
+
+``--runner graph`` (the default, what ``scripts/reproduce_paper.sh`` runs) records every run
+through the node graph (``scripts/run_formation.sh``: one process per node, lock-step, recorder
+on); ``--runner inprocess`` simulates in this process (the same numbers, for quick work and
+tests). See :mod:`vessel_formation.cli.runs`.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import math
-import multiprocessing
 import sys
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from vessel_formation.analysis import run_report
-from vessel_formation.bag import read_run_bag, write_run_bag
 from vessel_formation.cli.common import Progress, run_main
+from vessel_formation.cli.runs import (DEFAULT_DOMAIN_BASE, RUNNER_NAMES, Runner, Variant,
+                                       run_variants, sigterm_as_interrupt)
+from vessel_formation.errors import ConfigError
 from vessel_formation.metrics import rms_over
 from vessel_formation.scenario import load_scenario
-from vessel_formation.simulation import run_scenario
 
 #: Table I estimators in the paper's column order, with the paper's labels
 ESTIMATORS = (('tsmo', 'TSMO (31)'), ('ftdo', 'FTDO [37]'), ('ecdo', 'ECDO [36]'),
@@ -57,17 +60,6 @@ def default_scenario() -> Path:
     return Path(__file__).resolve().parents[2] / 'config' / 'paper_formation.yaml'
 
 
-def _run_one(task: dict[str, Any]) -> dict[str, Any]:
-    """Worker: simulate one variant, write its bag, read the metrics back from the bag."""
-    scenario = load_scenario(task['scenario']).with_overrides(
-        duration_s=task.get('duration'), observer=task['observer'],
-        gains=task.get('gains') or None)
-    tracks = run_scenario(scenario)
-    bag = write_run_bag(task['bag'], tracks, scenario_yaml=scenario.to_yaml(),
-                        force=task['force'])
-    return {'task': task, 'report': run_report(read_run_bag(bag))}
-
-
 def ke2_draws(n: int, low: float, high: float, seed: int) -> list[float]:
     """n log-uniform ke2 values in [low, high] (seeded): 'ten random ke2 >= pi_i'."""
     rng = np.random.default_rng(seed)
@@ -89,7 +81,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--ke2-max', type=float, default=1002.5,
                    help='upper end of the ke2 draw (lower end: the largest pi_i)')
     p.add_argument('--seed', type=int, default=2017, help='seed of the ke2 draw')
-    p.add_argument('--jobs', type=int, default=2, help='parallel simulations')
+    p.add_argument('--ke2-duration', type=float, metavar='S',
+                   help='run length of the IV-B runs [s] (default: that of Table I)')
+    p.add_argument('--runner', choices=RUNNER_NAMES, default=Runner.GRAPH.value,
+                   help='graph: every run through scripts/run_formation.sh, one process per '
+                        'node (default); inprocess: simulate in this process (same numbers)')
+    p.add_argument('--jobs', type=int,
+                   help='concurrent runs (default: 1 for graph, measured best on 2 cores; '
+                        '2 for inprocess)')
+    p.add_argument('--domain-base', type=int, default=DEFAULT_DOMAIN_BASE,
+                   help='graph runner: ROS_DOMAIN_ID of the first concurrent run; run j '
+                        'uses base + j (default %(default)s)')
     p.add_argument('--force', action='store_true', help='replace existing bags in --out')
     p.add_argument('--json', action='store_true', help='print the result object as JSON')
     return p
@@ -103,7 +105,8 @@ def _fmt_e(x: float | None) -> str:
     return '-' if x is None else f'{x:.2e}'
 
 
-def _table1(results: dict[str, dict[str, Any]], vessels: list[str]) -> list[str]:
+def _table1(results: dict[str, dict[str, Any]], vessels: list[str],
+            ss_start_s: float) -> list[str]:
     head = f"| quantity | {' | '.join(label for _, label in ESTIMATORS)} |"
     lines = [head, '|' + '---|' * (len(ESTIMATORS) + 1)]
 
@@ -118,7 +121,7 @@ def _table1(results: dict[str, dict[str, Any]], vessels: list[str]) -> list[str]
         row(f'paper: ‖e{i + 1}‖_R', lambda m, i=i: f'{PAPER_E_R[m][i]:.2e}')
         row(f'measured: ‖e‖_R {v}, whole run [N]',
             lambda m, v=v: f"{results[m]['vessels'][v]['rms_all']:.2e}")
-        row(f'measured: ‖e‖_R {v}, t >= 10 s [N]',
+        row(f'measured: ‖e‖_R {v}, t >= {ss_start_s:g} s [N]',
             lambda m, v=v: _fmt_e(results[m]['vessels'][v]['rms_ss']))
     return lines
 
@@ -159,45 +162,51 @@ def _main(argv: list[str]) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     pi_max = max(s.disturbance_bound for s in base.vessels.values())
     draws = ke2_draws(args.ke2_runs, pi_max, args.ke2_max, args.seed)
-    common = {'scenario': str(scenario_path), 'duration': args.duration, 'force': args.force}
-    tasks = [{**common, 'kind': 'table1', 'observer': m, 'bag': str(args.out / f'table1_{m}')}
-             for m, _ in ESTIMATORS]
-    tasks += [{**common, 'kind': 'ivb', 'observer': m, 'gains': {'ke2': ke2},
-               'bag': str(args.out / f'ivb_{m}_{k:02d}')}
-              for m in IVB_METHODS for k, ke2 in enumerate(draws)]
-    progress = Progress(f'paper_table: {len(tasks)} runs')
-    done: list[dict[str, Any]] = []
-    ctx = multiprocessing.get_context('spawn')
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=ctx) as pool:
-        progress(0, len(tasks))
-        for result in pool.map(_run_one, tasks):
-            done.append(result)
-            progress(len(done), len(tasks))
+    if args.jobs is not None and args.jobs < 1:
+        raise ConfigError('--jobs', 'must be at least 1', value=args.jobs)
+    table1_base = base.with_overrides(duration_s=args.duration)
+    ivb_base = base.with_overrides(duration_s=args.ke2_duration or args.duration)
+    variants = [Variant(f'table1_{m}', table1_base.with_overrides(observer=m),
+                        args.out / f'table1_{m}', {'kind': 'table1', 'observer': m})
+                for m, _ in ESTIMATORS]
+    variants += [Variant(f'ivb_{m}_{k:02d}',
+                         ivb_base.with_overrides(observer=m, gains={'ke2': ke2}),
+                         args.out / f'ivb_{m}_{k:02d}',
+                         {'kind': 'ivb', 'observer': m, 'ke2': ke2})
+                 for m in IVB_METHODS for k, ke2 in enumerate(draws)]
+    runner = Runner(args.runner)
+    progress = Progress(f'paper_table: {len(variants)} runs ({runner.value})')
+    reports = run_variants(variants, runner=runner, jobs=args.jobs,
+                           domain_base=args.domain_base, force=args.force, progress=progress)
     table1: dict[str, dict[str, Any]] = {}
     ivb_runs: list[dict[str, Any]] = []
-    for r in done:
-        task, rep = r['task'], r['report']
+    for variant, rep in zip(variants, reports):
+        info = variant.fields
         vv = rep['vessels']
-        entry = {'bag': task['bag'], 'vessels': vv,
+        entry = {'bag': str(variant.bag), 'vessels': vv,
                  'ts_paper_rms': rms_over([vv[v]['t_s_paper'] for v in vessels]),
                  'ts_tol_rms': rms_over([vv[v]['t_s'] for v in vessels]),
                  'formation': rep['formation']}
-        if task['kind'] == 'table1':
-            table1[task['observer']] = entry
+        if info['kind'] == 'table1':
+            table1[info['observer']] = entry
         else:
-            ivb_runs.append({'method': task['observer'], 'ke2': task['gains']['ke2'], **entry})
-    t1_lines = _table1(table1, vessels)
+            ivb_runs.append({'method': info['observer'], 'ke2': info['ke2'], **entry})
+    t1_lines = _table1(table1, vessels, base.ss_start_s)
     ivb_lines, spread = _ivb(ivb_runs, vessels)
     result = {'scenario': str(scenario_path), 'rate_hz': base.rate_hz,
-              'duration_s': args.duration or base.duration_s,
+              'duration_s': table1_base.duration_s, 'ivb_duration_s': ivb_base.duration_s,
+              'runner': runner.value,
               'table1': table1, 'paper': {'ts_rms': PAPER_TS_RMS, 'e_R': PAPER_E_R},
               'ivb': {'ke2': draws, 'seed': args.seed, 'runs': ivb_runs, 'spread': spread}}
     md = ['# Table I, measured beside the paper', '',
           f'Scenario `{scenario_path}`, {base.rate_hz:g} Hz, '
-          f"{result['duration_s']:g} s; metrics read back from the bags in `{args.out}`.", '',
+          f"{result['duration_s']:g} s, runner `{runner.value}`"
+          f"{' (every run through the node graph)' if runner is Runner.GRAPH else ''}; "
+          f'metrics read back from the bags in `{args.out}`.', '',
           *t1_lines, '',
           '# Section IV-B: random ke2 >= pi_i', '',
-          f'ke2 drawn log-uniformly in [{pi_max:g}, {args.ke2_max:g}] with seed {args.seed}.',
+          f'ke2 drawn log-uniformly in [{pi_max:g}, {args.ke2_max:g}] with seed {args.seed}; '
+          f'{ivb_base.duration_s:g} s runs.',
           '', *ivb_lines, '']
     for method, per in spread.items():
         for v, s in per.items():
@@ -220,7 +229,8 @@ def _main(argv: list[str]) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_main(_main, argv)
+    with sigterm_as_interrupt():
+        return run_main(_main, argv)
 
 
 if __name__ == '__main__':
