@@ -21,8 +21,9 @@ A scenario file may add::
   with probability ``drop``, sent twice with probability ``duplicate``, held back and sent
   after the next one with probability ``reorder`` (or after ``REORDER_HOLD_S`` of wall time
   if no next one comes: in lock-step the next one waits for this one), and sent
-  ``delay_s + U(0, jitter_s)`` simulated seconds late (lock-step: wall seconds). Lock-step runs wait for every message, so ``drop`` needs
-  real-time mode (checked by ``run_plan``); duplicates, reordering and delays are harmless
+  ``delay_s + U(0, jitter_s)`` simulated seconds late (lock-step: wall seconds). Lock-step
+  runs wait for every message, so ``drop`` needs real-time mode (refused by ``run_plan``,
+  the nodes and ``simulate`` otherwise); duplicates, reordering and delays are harmless
   there (inputs are matched by stamp) and only cost time.
 * ``kill`` ends a graph node abruptly mid-run: in lock-step the others stop with a clear
   "waiting for" error and the recorder closes a complete bag up to that point; in real time
@@ -41,7 +42,8 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
+from vessel_formation.graph import (CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE,
+                                    ODOM)
 from vessel_formation.validate import as_float, as_int, as_mapping, as_str, as_vector, check_keys
 
 #: the roles a ``kill`` entry may name (graph nodes; the recorder is not a fault target)

@@ -88,8 +88,10 @@ def _peer(role: str, count: int, lean: bool) -> int:
     """Child process: 'pong' echoes odometry back; 'sink' counts a stream and reports CPU."""
     import rclpy
     from nav_msgs.msg import Odometry
+    from rclpy.duration import Duration
 
     from vessel_formation.nodes.base import DATA_QOS
+    from vessel_formation.nodes.runner import teardown_guard
 
     rclpy.init()
     node = rclpy.create_node(f'bench_{role}')
@@ -112,7 +114,8 @@ def _peer(role: str, count: int, lean: bool) -> int:
     cpu = time.process_time() - cpu0[0]
     if role == 'sink':
         print(json.dumps({'received': got[0], 'cpu_s': cpu}), flush=True)
-    pub.wait_for_all_acked()
+    pub.wait_for_all_acked(Duration(seconds=10.0))
+    teardown_guard(0)                    # a Fast DDS teardown hang must not outlive the run
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
@@ -574,7 +577,7 @@ MODES = ('in_process', 'in_process_rclpy', 'multi_process', 'multi_process_per_v
 MODE_FAMILY = {'in_process': 'in_process', 'in_process_rclpy': 'in_process',
                'multi_process': 'multi_process', 'multi_process_per_vessel': 'multi_process'}
 #: large graphs (97 processes for N = 24) take long to discover each other on 2 cores
-STARTUP_TIMEOUT_S = 120.0
+STARTUP_TIMEOUT_S = 60.0
 
 
 def _int_list(text: str) -> list[int]:
@@ -739,8 +742,8 @@ def _table(result: dict[str, Any], rows: dict[str, list[float]]) -> str:
                       + ', '.join(f'{k} {v:.1f}' for k, v in core['us'].items())]
         target = result.get('target_n12_multi_process')
         if target:
-            lines.append(f"target N = 12 multi-process >= 2x real time: "
-                         f"{target['real_time_factor']:.2f}x, "
+            rtf = ', '.join(f'{mode} {x:.2f}x' for mode, x in target['real_time_factor'].items())
+            lines.append(f"target N = 12 multi-process >= 2x real time: {rtf}: "
                          f"{'met' if target['met'] else 'NOT met'}")
     mem = result.get('peak_memory_per_node_mb')
     if mem:
@@ -843,12 +846,13 @@ def _main(argv: list[str]) -> int:
             peaks[exe] = max(peaks.get(exe, 0.0), m['max_mb'])
     if peaks:
         result['peak_memory_per_node_mb'] = peaks
-    print(_table(result, rows), file=sys.stderr if args.json else sys.stdout)
+    table = _table(result, rows)
     for r in node_graph:                 # the JSON schema: mode in_process | multi_process
         r['variant'] = {'in_process': 'core', 'in_process_rclpy': 'rclpy_one_process',
                         'multi_process': 'process_per_node',
                         'multi_process_per_vessel': 'process_per_vessel'}[r['mode']]
         r['mode'] = MODE_FAMILY[r['mode']]
+    print(table, file=sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json.dumps(result))
     return 0

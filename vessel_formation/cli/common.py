@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -38,6 +39,15 @@ def parse_params(items: Sequence[str], parser: argparse.ArgumentParser) -> dict[
             parser.error(f'--param expects NAME=VALUE, got {item!r}')
         params[key] = yaml.safe_load(value)
     return params
+
+
+def print_result(result: Any, text: str, *, as_json: bool) -> None:
+    """A command's result on stdout: one JSON object with ``--json``, else the text."""
+    if as_json:
+        json.dump(result, sys.stdout, default=float)
+        sys.stdout.write('\n')
+    else:
+        print(text)
 
 
 def run_main(body: Callable[[list[str]], int], argv: Sequence[str] | None) -> int:

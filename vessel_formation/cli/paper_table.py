@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from vessel_formation.cli.common import Progress, run_main
+from vessel_formation.cli.common import Progress, print_result, run_main
 from vessel_formation.cli.runs import (DEFAULT_DOMAIN_BASE, RUNNER_NAMES, Runner, Variant,
                                        run_variants, sigterm_as_interrupt)
 from vessel_formation.errors import ConfigError
@@ -218,11 +218,7 @@ def _main(argv: list[str]) -> int:
     (args.out / 'paper_table.md').write_text(text, encoding='utf-8')
     (args.out / 'paper_table.json').write_text(json.dumps(result, indent=1, default=float),
                                                encoding='utf-8')
-    if args.json:
-        json.dump(result, sys.stdout, default=float)
-        sys.stdout.write('\n')
-    else:
-        print(text)
+    print_result(result, text, as_json=args.json)
     print(f"wrote {args.out / 'paper_table.md'} and {args.out / 'paper_table.json'}",
           file=sys.stderr)
     return 0

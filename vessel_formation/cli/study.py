@@ -20,7 +20,7 @@ from typing import Any
 
 from vessel_formation import studies as st
 from vessel_formation.bag import read_run_bag
-from vessel_formation.cli.common import Progress, run_main
+from vessel_formation.cli.common import Progress, print_result, run_main
 from vessel_formation.cli.paper_table import default_scenario
 from vessel_formation.cli.runs import (DEFAULT_DOMAIN_BASE, RUNNER_NAMES, Runner,
                                        run_variants, sigterm_as_interrupt)
@@ -255,11 +255,8 @@ def _main(argv: list[str]) -> int:
                                                    encoding='utf-8')
         results[name] = result
     write_report(args.out)
-    if args.json:
-        json.dump(results, sys.stdout, default=float)
-        sys.stdout.write('\n')
-    else:
-        print('\n'.join(ln for name in names for ln in section(name, results[name])))
+    text = '\n'.join(ln for name in names for ln in section(name, results[name]))
+    print_result(results, text, as_json=args.json)
     print(f"wrote {args.out / 'report.md'}", file=sys.stderr)
     return 0
 

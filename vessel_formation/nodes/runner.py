@@ -91,7 +91,7 @@ class LeanLoop:
 TEARDOWN_TIMEOUT_S = 5.0
 
 
-def _teardown_guard(status: int) -> None:
+def teardown_guard(status: int) -> None:
     """Exit with ``status`` if DDS teardown hangs.
 
     Fast DDS 2.14 can deadlock while destroying a participant when others leave at the same
@@ -177,7 +177,7 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
         for node in nodes:
             if on_exit is not None:
                 on_exit(node)
-        _teardown_guard(status)
+        teardown_guard(status)
         if loop is not None:
             loop.destroy()
         for node in nodes:
