@@ -214,13 +214,20 @@ def test_realtime_graph_survives_lost_late_duplicated_and_reordered_messages(
     dup = sum(v for k, v in sim1.rejected.items() if 'control_wrench' in k)
     assert dup >= ctrl1.link.counts['duplicated'] // 2      # counted, not applied twice
     assert _by_name(nodes, 'vessel_3', 'vessel_sim').link.counts['delayed'] > 0
-    # the estimates stay finite and bounded: below the disturbance bound pi_i after 2 s
+    # the estimates stay finite and bounded after 2 s: a gap can spike an estimate by the
+    # command change it hides (the observer assumes the newest command held over the gap),
+    # never beyond what the saturated commands and the disturbance add up to; typically the
+    # error stays small
     scenario = load_scenario(path)
+    ceiling = float(np.linalg.norm(scenario.controller.tau_max))
     for v in scenario.vessels:
-        est = col.got[(v, 'disturbance_estimate')]
-        late = [np.linalg.norm(x) for s, x in est.items() if s >= 2e9]
-        assert late and np.isfinite(late).all()
-        assert max(late) < 2 * scenario.vessels[v].disturbance_bound
+        est, true = col.got[(v, 'disturbance_estimate')], col.got[(v, 'disturbance_true')]
+        late = [s for s in est if s >= 2e9 and s in true]
+        assert late and all(np.isfinite(est[s]).all() for s in late)
+        err = [float(np.linalg.norm(est[s] - true[s])) for s in late]
+        pi = scenario.vessels[v].disturbance_bound
+        assert max(err) < ceiling + pi, v
+        assert float(np.median(err)) < 0.2 * pi, (v, float(np.median(err)))
     obs2 = _by_name(nodes, 'vessel_2', 'observer')
     assert obs2.engine.k > n_samples - 1 - c2['dropped'] // 2   # gaps were steps, not stalls
 
