@@ -1,14 +1,14 @@
 """Metrics of a recorded run, from the bag alone (the object ``report --json`` prints)."""
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
 
-from vessel_formation.bag import MAX_BAG_YAML_BYTES, RunBag
+from vessel_formation.bag import RunBag
 from vessel_formation.metrics import (DEFAULT_SS_START_S, DEFAULT_TOL_N, estimation_metrics,
                                       formation_metrics)
-from vessel_formation.validate import load_yaml_text
 
 
 def format_metric(x: Any, spec: str) -> str:
@@ -19,12 +19,10 @@ def format_metric(x: Any, spec: str) -> str:
 
 
 def scenario_config(run: RunBag) -> dict[str, Any] | None:
-    """The effective scenario recorded in the bag, as plain data (None if absent)."""
-    if not run.scenario_yaml:
-        return None
-    cfg = load_yaml_text(run.scenario_yaml, source=f'{run.path} (recorded scenario)',
-                         what='the recorded scenario', max_bytes=MAX_BAG_YAML_BYTES)
-    return cfg if isinstance(cfg, dict) else None
+    """The effective scenario recorded in the bag, as plain data (None if absent); a copy of
+    the bag's parsed scenario (:attr:`RunBag.scenario_cfg`), the caller's to change."""
+    cfg = run.scenario_cfg
+    return copy.deepcopy(cfg) if isinstance(cfg, dict) else None
 
 
 def _rate_from_stamps(stamps_ns: np.ndarray) -> float | None:

@@ -74,7 +74,7 @@ from collections.abc import Collection, Iterator, Mapping, Sequence
 from contextlib import suppress
 from dataclasses import dataclass, field
 from enum import Enum
-from functools import cache
+from functools import cache, cached_property
 from io import BytesIO
 from pathlib import Path
 from types import TracebackType
@@ -232,6 +232,18 @@ class RunBag:
     path: Path
     tracks: dict[str, VesselTrack]
     scenario_yaml: str | None
+
+    @cached_property
+    def scenario_cfg(self) -> Any:
+        """The recorded scenario parsed by the strict loader, once per bag (pure-Python YAML
+        is slow: 0.3 s for a 12-vessel scenario); None if none is recorded. Callers that
+        change it must copy it first. ConfigError naming the bag if it is unsafe YAML."""
+        if not self.scenario_yaml:
+            return None
+        from vessel_formation.validate import load_yaml_text
+
+        return load_yaml_text(self.scenario_yaml, source=f'{self.path} (recorded scenario)',
+                              max_bytes=MAX_BAG_YAML_BYTES)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1061,7 +1073,7 @@ def read_run_bag(path: str | os.PathLike[str], *,
         raise BagError(f'{path}: cannot read bag: {type(err).__name__}: {err} '
                        f'(truncated or corrupt? {_repair_hint(path)})') from err
     if run.scenario_yaml is not None:
-        _check_recorded_scenario(path, run.scenario_yaml)
+        _check_recorded_scenario(run)
     return run
 
 
@@ -1103,15 +1115,13 @@ def _check_metadata(path: Path) -> None:
                            f'({_repair_hint(path)})')
 
 
-def _check_recorded_scenario(path: Path, text: str) -> None:
+def _check_recorded_scenario(run: RunBag) -> None:
     """A recorded scenario must be safe YAML and self-contained: model ``file:`` references
     would make readers of the bag open files of this machine (``Scenario.to_config`` always
     records models inline)."""
-    from vessel_formation.validate import load_yaml_text
-
+    path = run.path
     try:
-        cfg = load_yaml_text(text, source=f'{path} (recorded scenario)',
-                             max_bytes=MAX_BAG_YAML_BYTES)
+        cfg = run.scenario_cfg
     except ConfigError as err:
         raise BagError(str(err)) from err
     vessels = cfg.get('vessels') if isinstance(cfg, Mapping) else None

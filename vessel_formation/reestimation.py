@@ -19,6 +19,7 @@ records; :func:`reestimate_run` produces the output tracks.
 """
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,7 +36,7 @@ from vessel_formation.metrics import DEFAULT_SS_START_S, DEFAULT_TOL_N
 from vessel_formation.models import PRESETS, VesselModel, model_from_config, model_to_config
 from vessel_formation.observers import (ObserverMethod, gains_from_config, gains_to_config,
                                         make_observer, parse_method)
-from vessel_formation.scenario import Scenario, scenario_from_yaml
+from vessel_formation.scenario import Scenario, scenario_from_config
 
 __all__ = ['REESTIMATE_KEY', 'ReestimationPlan', 'VesselPlan', 'first_nonfinite',
            'interval_means', 'mean_wrench', 'model_from_arg', 'plan_reestimation',
@@ -182,7 +183,7 @@ def _recorded(run: RunBag) -> tuple[Scenario | None, dict[str, Any] | None]:
         return None, cfg
     try:
         source = f'{run.path} (recorded scenario)'
-        return scenario_from_yaml(run.scenario_yaml, source=source), None
+        return scenario_from_config(copy.deepcopy(run.scenario_cfg), source=source), None
     except ConfigError as err:
         raise ConfigError(err.field, f'{err.problem} (the scenario recorded in the bag does '
                           'not validate with this version)', source=err.source) from err
