@@ -256,13 +256,9 @@ def test_realtime_graph_outlives_a_killed_simulator_and_reports_it(graph, tmp_pa
 
 # ------------------------------------------------------------------------ separate processes
 
-def _script(args: list[str], domain: int, timeout: float = 180) -> Any:
-    import os
-    import subprocess
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    return subprocess.run(['bash', str(ROOT / 'scripts' / 'run_formation.sh'), *args], env=env,
-                          capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
+def _script(args: list[str], domain: int) -> Any:
+    from test_run_formation import _run, _tagged_env
+    return _run(args, _tagged_env(domain)[0], timeout=180)
 
 
 def test_lockstep_kill_stops_the_run_clearly_with_a_complete_bag(tmp_path, ros_domain) -> None:

@@ -112,10 +112,6 @@ class Faults:
         return (self.noisy or bool(self.topics) or bool(self.kill)
                 or self.hold_timeout_s != HOLD_TIMEOUT_S)
 
-    @property
-    def drops(self) -> bool:
-        return any(f.drop > 0.0 for _, f in self.topics)
-
     def link(self, topic: str) -> LinkFaults | None:
         """The faults of ``topic`` (first matching pattern), or None."""
         for pattern, faults in self.topics:

@@ -211,12 +211,13 @@ class Engine:
         (and the observer assumes it): the newest one at most ``hold_timeout_s`` old, else
         zero thrust (a vessel whose controller fell silent drifts rather than keep an old
         command forever)."""
-        tau = ctrl.held(stamp_ns, self.hold_ns)
-        if tau is None:
-            if ctrl.latest(stamp_ns) is not None:
-                self.degraded['zero thrust: command older than hold_timeout_s'] += 1
+        newest = ctrl.latest_stamp(stamp_ns)
+        if newest is None:
             return np.zeros(3)
-        return tau
+        if stamp_ns - newest > self.hold_ns:
+            self.degraded['zero thrust: command older than hold_timeout_s'] += 1
+            return np.zeros(3)
+        return ctrl.get(newest)
 
     @property
     def done(self) -> bool:

@@ -47,7 +47,8 @@ def delivered(emission: Emission) -> Emission:
     return emission
 
 
-def lockstep_links(scenario: Scenario) -> dict[str, FaultyLink[Emission]]:
+def lockstep_links(scenario: Scenario,
+                   engines: list[Engine]) -> dict[str, FaultyLink[Emission]]:
     """The faulty links of an in-process (lock-step) run, by topic. Delays are moot here (the
     bus has no clock); message loss and node kills are refused (they would stop the run: see
     the node graph for how it stops)."""
@@ -58,7 +59,7 @@ def lockstep_links(scenario: Scenario) -> dict[str, FaultyLink[Emission]]:
                           '(scripts/run_formation.sh); the in-process simulation has no nodes',
                           value=faults.kill[0].node, source=scenario.source)
     links = {}
-    for engine in scenario_engines(scenario):
+    for engine in engines:
         topic = engine.output_key().topic
         spec = faults.link(topic)
         if spec is not None:
@@ -78,7 +79,7 @@ def run_scenario(scenario: Scenario, *,
             subscribers[key].append(engine)
     rec = {v: {f: np.zeros((n + 1, 3)) for f in ('eta', 'nu', 'tau', 'tau_d', 'tau_hat')}
            for v in scenario.vessels}
-    links = lockstep_links(scenario)
+    links = lockstep_links(scenario, engines)
     queue: deque[Emission] = deque()
     for engine in engines:
         queue.extend(engine.start())
@@ -93,12 +94,13 @@ def run_scenario(scenario: Scenario, *,
                 raise RuntimeError(f'{engine.role} {engine.vessel} rejected {topic} at '
                                    f'{msg.stamp_ns} ns: {reason}')
             queue.extend(out)
-    while queue or any(link.holding for link in links.values()):
+    while True:
         if not queue:                   # only held-back messages left: they go out now
             for topic, link in links.items():
-                for _, em in link.flush():
-                    deliver(em, topic)
-            continue
+                for _, held in link.flush():
+                    deliver(held, topic)
+            if not queue:
+                break
         em = queue.popleft()
         k = em.stamp_ns // period
         r = rec[em.key.vessel]

@@ -62,13 +62,12 @@ from typing import Any
 from vessel_formation.cli.common import run_main
 from vessel_formation.errors import ConfigError
 from vessel_formation.cli.paper_table import default_scenario
+from vessel_formation.cli.runs import RUN_FORMATION, graph_env
 
-#: the checkout (scripts/run_formation.sh lives there); env.sh exports it
-ROOT = Path(os.environ.get('VESSEL_FORMATION_ROOT') or Path(__file__).resolve().parents[2])
 
 
 def _env(domain: int) -> dict[str, str]:
-    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return graph_env(domain, field='--domain')
 
 
 # ---------------------------------------------------------------------- pair processes
@@ -296,7 +295,7 @@ def _graph_run(scenario_file: Path, duration: float | None, domain: int, *,
     scenario = load_scenario(scenario_file).with_overrides(duration_s=duration)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / 'bench'
-        cmd = ['bash', str(ROOT / 'scripts' / 'run_formation.sh'), str(scenario_file),
+        cmd = ['bash', str(RUN_FORMATION), str(scenario_file),
                '--duration', repr(scenario.duration_s), '--out', str(out),
                '--timeout', repr(timeout_s), '--process-per', process_per,
                '--startup-timeout', repr(STARTUP_TIMEOUT_S)]

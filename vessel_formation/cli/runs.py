@@ -37,6 +37,8 @@ __all__ = ['Runner', 'RunError', 'Variant', 'run_graph', 'run_inprocess', 'run_v
 
 #: the checkout (scripts/run_formation.sh lives there); env.sh exports it
 ROOT = Path(os.environ.get('VESSEL_FORMATION_ROOT') or Path(__file__).resolve().parents[2])
+#: the node-graph launcher every graph run goes through
+RUN_FORMATION = ROOT / 'scripts' / 'run_formation.sh'
 #: first ROS domain of the graph runner's concurrent runs (this project's block: 60-69)
 DEFAULT_DOMAIN_BASE = 60
 #: concurrent graph runs: measured on the 2-core machine, 2 concurrent runs of the paper
@@ -76,10 +78,11 @@ def variant_yaml(scenario: Scenario, where: str) -> str:
     return text
 
 
-def graph_env(domain: int) -> dict[str, str]:
-    """The environment of one graph run: its own ROS domain, discovery on this machine."""
+def graph_env(domain: int, field: str = '--domain-base') -> dict[str, str]:
+    """The environment of one graph run: its own ROS domain, discovery on this machine
+    (``field`` names the option the domain came from in the error)."""
     if not 0 <= domain <= 232:
-        raise ConfigError('--domain-base', 'ROS domain ids must lie in 0..232', value=domain)
+        raise ConfigError(field, 'ROS domain ids must lie in 0..232', value=domain)
     return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
 
 
@@ -95,7 +98,7 @@ def run_graph(scenario: Scenario, bag: Path, *, domain: int, force: bool,
     bag.parent.mkdir(parents=True, exist_ok=True)
     spec = bag.with_name(bag.name + '.scenario.yaml')
     spec.write_text(variant_yaml(scenario, str(spec)), encoding='utf-8')
-    cmd = ['bash', str(ROOT / 'scripts' / 'run_formation.sh'), str(spec), '--out', str(bag),
+    cmd = ['bash', str(RUN_FORMATION), str(spec), '--out', str(bag),
            '--force']
     proc = subprocess.Popen(cmd, env=graph_env(domain), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
