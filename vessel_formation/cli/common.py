@@ -64,30 +64,45 @@ def run_main(body: Callable[[list[str]], int], argv: Sequence[str] | None) -> in
 
 
 class Progress:
-    """Progress on stderr: a live bar on a terminal, a line every 10 % otherwise."""
+    """Progress on stderr as a ``(done, total)`` callback.
+
+    On a terminal: a tqdm bar with rate and estimated time left. Otherwise (CI logs, pipes) no
+    bar, but one line per tenth of the work with the elapsed time and the estimated time left,
+    so a long run still shows it is alive. ``quiet`` turns both off.
+    """
 
     def __init__(self, label: str, *, stream: TextIO | None = None, quiet: bool = False) -> None:
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
         self.quiet = quiet
         self.tty = bool(getattr(self.stream, 'isatty', lambda: False)())
+        self._bar: Any = None
         self._last_decile = -1
         self._t0 = time.perf_counter()
 
     def __call__(self, done: int, total: int) -> None:
         if self.quiet or total <= 0:
             return
-        frac = min(1.0, done / total)
-        elapsed = time.perf_counter() - self._t0
+        done = min(done, total)
         if self.tty:
-            bar = '#' * int(30 * frac)
-            self.stream.write(f'\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {elapsed:6.1f} s')
-            if done >= total:
-                self.stream.write('\n')
-            self.stream.flush()
+            self._tick_bar(done, total)
             return
+        frac = done / total
         decile = int(10 * frac)
         if decile != self._last_decile:
             self._last_decile = decile
-            self.stream.write(f'{self.label}: {100 * frac:3.0f}% ({elapsed:.1f} s)\n')
+            elapsed = time.perf_counter() - self._t0
+            left = f', about {elapsed * (1 - frac) / frac:.0f} s left' if 0 < frac < 1 else ''
+            self.stream.write(f'{self.label}: {100 * frac:3.0f}% ({elapsed:.1f} s{left})\n')
             self.stream.flush()
+
+    def _tick_bar(self, done: int, total: int) -> None:
+        from tqdm import tqdm
+
+        if self._bar is None:
+            self._bar = tqdm(total=total, desc=self.label, file=self.stream, leave=True,
+                             dynamic_ncols=True)
+        self._bar.total = total
+        self._bar.update(done - self._bar.n)
+        if done >= total:
+            self._bar.close()

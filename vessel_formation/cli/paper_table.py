@@ -77,7 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', type=Path, default=Path('results/paper'),
                    help='directory for the bags, paper_table.json and paper_table.md')
     p.add_argument('--duration', type=float, metavar='S', help='override the run length [s]')
-    p.add_argument('--ke2-runs', type=int, default=10, help='random ke2 values (IV-B)')
+    p.add_argument('--ke2-runs', type=int, default=10,
+                   help='random ke2 values (IV-B); 0 leaves Section IV-B out')
     p.add_argument('--ke2-max', type=float, default=1002.5,
                    help='upper end of the ke2 draw (lower end: the largest pi_i)')
     p.add_argument('--seed', type=int, default=2017, help='seed of the ke2 draw')
@@ -94,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
                         'uses base + j (default %(default)s)')
     p.add_argument('--force', action='store_true', help='replace existing bags in --out')
     p.add_argument('--json', action='store_true', help='print the result object as JSON')
+    p.add_argument('--quiet', action='store_true', help='no progress on stderr')
     return p
 
 
@@ -105,8 +107,9 @@ def _fmt_e(x: float | None) -> str:
     return '-' if x is None else f'{x:.2e}'
 
 
-def _table1(results: dict[str, dict[str, Any]], vessels: list[str],
-            ss_start_s: float) -> list[str]:
+def table1_lines(results: dict[str, dict[str, Any]], vessels: list[str],
+                 ss_start_s: float) -> list[str]:
+    """Markdown rows of Table I: the paper's values and ours, per estimator."""
     head = f"| quantity | {' | '.join(label for _, label in ESTIMATORS)} |"
     lines = [head, '|' + '---|' * (len(ESTIMATORS) + 1)]
 
@@ -126,7 +129,9 @@ def _table1(results: dict[str, dict[str, Any]], vessels: list[str],
     return lines
 
 
-def _ivb(runs: list[dict[str, Any]], vessels: list[str]) -> tuple[list[str], dict[str, Any]]:
+def ivb_lines(runs: list[dict[str, Any]],
+              vessels: list[str]) -> tuple[list[str], dict[str, Any]]:
+    """Markdown rows of the IV-B runs, and the spread of t_s and rms_ss per method."""
     lines = [f"| method | ke2 | {' | '.join(f't_s {v} [s]' for v in vessels)} | "
              f"{' | '.join(f'rms_ss {v} [N]' for v in vessels)} |",
              '|' + '---|' * (2 + 2 * len(vessels))]
@@ -161,6 +166,8 @@ def _main(argv: list[str]) -> int:
     vessels = list(base.vessels)
     args.out.mkdir(parents=True, exist_ok=True)
     pi_max = max(s.disturbance_bound for s in base.vessels.values())
+    if args.ke2_runs < 0:
+        raise ConfigError('--ke2-runs', 'must be 0 or more', value=args.ke2_runs)
     draws = ke2_draws(args.ke2_runs, pi_max, args.ke2_max, args.seed)
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError('--jobs', 'must be at least 1', value=args.jobs)
@@ -175,7 +182,7 @@ def _main(argv: list[str]) -> int:
                          {'kind': 'ivb', 'observer': m, 'ke2': ke2})
                  for m in IVB_METHODS for k, ke2 in enumerate(draws)]
     runner = Runner(args.runner)
-    progress = Progress(f'paper_table: {len(variants)} runs ({runner.value})')
+    progress = Progress(f'paper_table: {len(variants)} runs ({runner.value})', quiet=args.quiet)
     reports = run_variants(variants, runner=runner, jobs=args.jobs,
                            domain_base=args.domain_base, force=args.force, progress=progress)
     table1: dict[str, dict[str, Any]] = {}
@@ -191,11 +198,11 @@ def _main(argv: list[str]) -> int:
             table1[info['observer']] = entry
         else:
             ivb_runs.append({'method': info['observer'], 'ke2': info['ke2'], **entry})
-    t1_lines = _table1(table1, vessels, base.ss_start_s)
-    ivb_lines, spread = _ivb(ivb_runs, vessels)
+    t1_lines = table1_lines(table1, vessels, base.ss_start_s)
+    ivb_md, spread = ivb_lines(ivb_runs, vessels)
     result = {'scenario': str(scenario_path), 'rate_hz': base.rate_hz,
               'duration_s': table1_base.duration_s, 'ivb_duration_s': ivb_base.duration_s,
-              'runner': runner.value,
+              'runner': runner.value, 'vessels': vessels, 'ss_start_s': base.ss_start_s,
               'table1': table1, 'paper': {'ts_rms': PAPER_TS_RMS, 'e_R': PAPER_E_R},
               'ivb': {'ke2': draws, 'seed': args.seed, 'runs': ivb_runs, 'spread': spread}}
     md = ['# Table I, measured beside the paper', '',
@@ -203,12 +210,12 @@ def _main(argv: list[str]) -> int:
           f"{result['duration_s']:g} s, runner `{runner.value}`"
           f"{' (every run through the node graph)' if runner is Runner.GRAPH else ''}; "
           f'metrics read back from the bags in `{args.out}`.', '',
-          *t1_lines, '',
-          '# Section IV-B: random ke2 >= pi_i', '',
-          f'ke2 drawn log-uniformly in [{pi_max:g}, {args.ke2_max:g}] with seed {args.seed}; '
-          f'{ivb_base.duration_s:g} s runs.',
-          '', *ivb_lines, '']
-    for method, per in spread.items():
+          *t1_lines, '']
+    if draws:
+        md += ['# Section IV-B: random ke2 >= pi_i', '',
+               f'ke2 drawn log-uniformly in [{pi_max:g}, {args.ke2_max:g}] with seed '
+               f'{args.seed}; {ivb_base.duration_s:g} s runs.', '', *ivb_md, '']
+    for method, per in (spread if draws else {}).items():
         for v, s in per.items():
             ratio = '-' if s['rms_ss_ratio'] is None else f"{s['rms_ss_ratio']:.2f}"
             md.append(f"- {method}, {v}: t_s from {_fmt_s(s['t_s_min'])} to "
