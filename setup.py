@@ -23,6 +23,7 @@ EXECUTABLES = {
     'generate': 'vessel_formation.cli.generate:main',
     'study': 'vessel_formation.cli.study:main',
     'vessel_nodes': 'vessel_formation.nodes.vessel_nodes:main',
+    'docs_tables': 'vessel_formation.cli.docs_tables:main',
 }
 
 setup(

@@ -449,6 +449,19 @@ def search_table(searches: Sequence[Mapping[str, Any]]) -> list[str]:
     return lines
 
 
+def verified_table(verified: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Markdown: the noise study's recorded runs with the gains found, against the search."""
+    vessels = list(verified[0]['rms_ss']) if verified else []
+    lines = ['| observer | gains | ' + ' | '.join(f'rms_ss {v} [N]' for v in vessels)
+             + ' | max difference to the offline search [N] |',
+             '|' + '---|' * (3 + len(vessels))]
+    for v in verified:
+        lines.append(f"| {v['observer']} | {_gains_text(v['gains'])} | "
+                     + ' | '.join(fmt_e(x) for x in v['rms_ss'].values())
+                     + f" | {v['max_abs_diff_vs_offline']:.1e} |")
+    return lines
+
+
 def bound_table(result: Mapping[str, Any]) -> list[str]:
     """Markdown: per sweep point, the bound and both measured settling times [s]."""
     lines = ['| sweep | gains | p/q | bound (23) [s] | ke2 = 0, no tau_d: ||Pi|| <= '

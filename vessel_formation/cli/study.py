@@ -170,17 +170,7 @@ def section(name: str, r: dict[str, Any]) -> list[str]:
                  '']
         if r.get('verified'):
             lines += [f"Verified through recorded runs with the gains found (σ = "
-                      f"{r['realistic_sigma']:g}):", '',
-                      '| observer | gains | ' + ' | '.join(
-                          f'rms_ss {v} [N]' for v in r['verified'][0]['rms_ss'])
-                      + ' | max difference to the offline search [N] |',
-                      '|' + '---|' * (3 + len(r['verified'][0]['rms_ss']))]
-            for v in r['verified']:
-                lines.append(f"| {v['observer']} | "
-                             + ', '.join(f'{k} = {x:g}' for k, x in v['gains'].items()) + ' | '
-                             + ' | '.join(st.fmt_e(x) for x in v['rms_ss'].values())
-                             + f" | {v['max_abs_diff_vs_offline']:.1e} |")
-            lines.append('')
+                      f"{r['realistic_sigma']:g}):", '', *st.verified_table(r['verified']), '']
         return lines + [fig, '']
     if name == 'bound':
         return ['## Theorem 2: settling-time bound vs measured', '',
