@@ -36,6 +36,12 @@ setup(
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + PACKAGE + '/config/models', sorted(glob('config/models/*.yaml'))),
         ('share/' + PACKAGE + '/config/generated', sorted(glob('config/generated/*.yaml'))),
+        # the node-graph scripts, found through the ament index (cli/runs.py), so graph runs
+        # work from an install without the checkout
+        ('share/' + PACKAGE + '/scripts', ['scripts/run_formation.sh',
+                                           'scripts/replay_reestimate.sh']),
+        ('share/' + PACKAGE + '/scripts/lib', ['scripts/lib/nodes.sh']),
+        ('share/' + PACKAGE + '/scripts/fallback', ['scripts/fallback/ros2']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

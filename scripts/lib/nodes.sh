@@ -7,10 +7,14 @@ nodes_pids=()
 nodes_names=()
 
 nodes_env() {   # nodes_env ROOT: the project environment, discovery on this machine
-  if [[ -z ${VESSEL_FORMATION_ROOT:-} ]]; then
+  if [[ -z ${VESSEL_FORMATION_ROOT:-} && -f $1/scripts/setup.sh ]]; then   # a checkout
     [[ -f $1/install/setup.bash ]] || bash "$1/scripts/setup.sh"
     # shellcheck source=scripts/env.sh
     source "$1/scripts/env.sh"
+  elif [[ -z ${VESSEL_FORMATION_ROOT:-} ]]; then
+    # installed (ROOT = <prefix>/share/vessel_formation): the caller sourced the install's
+    # setup.bash; only the `ros2 run` fallback may be missing
+    command -v ros2 >/dev/null 2>&1 || export PATH="$1/scripts/fallback:$PATH"
   fi
   export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
   export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"   # a run of its own by default

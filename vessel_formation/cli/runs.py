@@ -35,10 +35,26 @@ from vessel_formation.studies import Variant
 __all__ = ['Runner', 'RunError', 'Variant', 'run_graph', 'run_inprocess', 'run_variants',
            'variant_yaml']
 
-#: the checkout (scripts/run_formation.sh lives there); env.sh exports it
+#: the checkout, when running from one (env.sh exports it)
 ROOT = Path(os.environ.get('VESSEL_FORMATION_ROOT') or Path(__file__).resolve().parents[2])
+
+
+def _run_formation() -> Path:
+    """The node-graph launcher: the installed ``share/vessel_formation/scripts`` copy (ament
+    index), else the source tree's (a checkout without a build)."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        script = Path(get_package_share_directory('vessel_formation'), 'scripts',
+                      'run_formation.sh')
+        if script.is_file():
+            return script
+    except Exception:  # noqa: BLE001 - no ament index entry: running from the source tree
+        pass
+    return ROOT / 'scripts' / 'run_formation.sh'
+
+
 #: the node-graph launcher every graph run goes through
-RUN_FORMATION = ROOT / 'scripts' / 'run_formation.sh'
+RUN_FORMATION = _run_formation()
 #: first ROS domain of the graph runner's concurrent runs (this project's block: 60-69)
 DEFAULT_DOMAIN_BASE = 60
 #: concurrent graph runs: measured on the 2-core machine, 2 concurrent runs of the paper
