@@ -32,7 +32,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))
+                                         + sorted(glob('config/*.xml'))),
         ('share/' + PACKAGE + '/config/models', sorted(glob('config/models/*.yaml'))),
         ('share/' + PACKAGE + '/config/generated', sorted(glob('config/generated/*.yaml'))),
     ],

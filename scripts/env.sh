@@ -41,6 +41,14 @@ fi
 
 # Keep DDS discovery on this machine unless the user chose otherwise (multi-host runs).
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# LOCALHOST past 32 processes: the shipped Fast DDS profile (config/fastdds_localhost.xml, run
+# as SYSTEM_DEFAULT; see vessel_formation/dds_profile.py), unless you named a profile yourself
+# (FASTRTPS_DEFAULT_PROFILES_FILE / FASTDDS_DEFAULT_PROFILES_FILE). The run scripts and every
+# node re-check this at start, so widening discovery later (SUBNET, ROS_STATIC_PEERS) works.
+if _vf_dds="$(python -m vessel_formation.dds_profile)"; then
+  eval "$_vf_dds"
+fi
+unset _vf_dds
 # Interactive default only: scripts/test.sh, .ci/run and the tests pick domain ids of their own.
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-77}"
 export VESSEL_FORMATION_ROOT="$_vf_root"

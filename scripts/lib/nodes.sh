@@ -13,6 +13,9 @@ nodes_env() {   # nodes_env ROOT: the project environment, discovery on this mac
     source "$1/scripts/env.sh"
   fi
   export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+  local dds   # the shipped loopback profile (past 32 processes), or the user's, checked
+  dds="$(python -m vessel_formation.dds_profile)" || exit 2
+  eval "$dds"
   export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"   # a run of its own by default
   export PYTHONUNBUFFERED=1
 }

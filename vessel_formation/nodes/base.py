@@ -130,6 +130,36 @@ def endpoint_gaps(publishers: list[tuple[Any, int]], subscriptions: list[Any]) -
     return gaps
 
 
+#: rclpy node services a graph node does without: the six parameter services, the type-
+#: description service and the /rosout publisher are 15 of a node's ~22 DDS endpoints, and
+#: endpoint discovery exchanges every endpoint with every other participant (quadratic in the
+#: node count). Parameters still come from params files and ``-p``; log lines still go to
+#: the console. Measured in docs/performance.md ("What start-up costs").
+LEAN_NODE_KWARGS: dict[str, Any] = {'start_parameter_services': False, 'enable_rosout': False}
+TYPE_DESCRIPTION_PARAM = 'start_type_description_service'
+
+
+#: set to 1 to keep rclpy's parameter services, type-description service and /rosout (for
+#: ``ros2 param`` and ``ros2 topic echo /rosout``; start-up is slower at large N)
+FULL_NODES_VAR = 'VESSEL_FORMATION_FULL_NODES'
+
+
+def lean_node_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``kwargs`` for ``rclpy.node.Node`` with :data:`LEAN_NODE_KWARGS` and the type-
+    description service off, unless the caller or ``VESSEL_FORMATION_FULL_NODES=1`` chose
+    otherwise."""
+    from rclpy.parameter import Parameter
+
+    if os.environ.get(FULL_NODES_VAR) == '1':
+        return kwargs
+    out = {**LEAN_NODE_KWARGS, **kwargs}
+    overrides = list(out.get('parameter_overrides') or [])
+    if not any(p.name == TYPE_DESCRIPTION_PARAM for p in overrides):
+        overrides.insert(0, Parameter(TYPE_DESCRIPTION_PARAM, value=False))
+    out['parameter_overrides'] = overrides
+    return out
+
+
 class StartupError(Exception):
     """A parameter or the scenario is invalid; the message names the parameter."""
 
@@ -158,7 +188,7 @@ class EngineNode(Node):
     NODE_NAME: str
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(self.NODE_NAME, **kwargs)
+        super().__init__(self.NODE_NAME, **lean_node_kwargs(kwargs))
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.scenario = self._load_scenario()
         self.vessel = self._vessel_param()

@@ -30,7 +30,8 @@ from vessel_formation.errors import ConfigError, VesselFormationError
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import Key, scenario_engines
 from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, StartBarrier,
-                                         StartupError, declare, endpoint_gaps)
+                                         StartupError, declare, endpoint_gaps,
+                                         lean_node_kwargs)
 from vessel_formation.nodes.cdr import stamp_ns
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
@@ -92,7 +93,7 @@ class RecorderNode(Node):
     """Subscribes to every scenario topic and streams the raw messages into one bag."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('recorder', **kwargs)
+        super().__init__('recorder', **lean_node_kwargs(kwargs))
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         def param(name: str, default: Any, text: str) -> Any:

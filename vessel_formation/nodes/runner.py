@@ -23,6 +23,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerGuardCondition, SignalHandlerOptions
 
+from vessel_formation import dds_profile
+from vessel_formation.errors import ConfigError
 from vessel_formation.nodes.base import EXIT_BAD_PARAMETER, StartupError
 
 EXIT_INTERRUPTED = 130
@@ -142,6 +144,11 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
               drain_on_signal: bool = False) -> int:
     """:func:`run_node` for several nodes in one process (one wait set): the status is the
     first non-zero exit code of the nodes, else 0."""
+    try:
+        dds_profile.apply()                # past 32 participants on one host, loopback only
+    except ConfigError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return EXIT_BAD_PARAMETER
     if drain_on_signal:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     else:

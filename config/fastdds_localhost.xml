@@ -1,0 +1,47 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  vessel_formation: Fast DDS default profile for runs on one machine (scripts/env.sh and the
+  run scripts export it as FASTRTPS_DEFAULT_PROFILES_FILE when ROS_AUTOMATIC_DISCOVERY_RANGE is
+  LOCALHOST and the user named no profile of their own).
+
+  Why: with LOCALHOST discovery rmw_fastrtps (Jazzy) probes participant slots 0-31 only
+  (maxInitialPeersRange 32), so past 32 processes on one host participants silently miss each
+  other. This UDPv4 transport, bound to the loopback interface only, probes 128 slots; the
+  shared-memory transport carries the data between processes of this host.
+  See docs/performance.md ("Discovery past 32 participants").
+-->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>vessel_formation_loopback_udp</transport_id>
+        <type>UDPv4</type>
+        <maxInitialPeersRange>128</maxInitialPeersRange>
+        <interfaceWhiteList>
+          <address>127.0.0.1</address>
+        </interfaceWhiteList>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>vessel_formation_shm</transport_id>
+        <type>SHM</type>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="vessel_formation_localhost" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
+        </builtin>
+        <userTransports>
+          <transport_id>vessel_formation_shm</transport_id>
+          <transport_id>vessel_formation_loopback_udp</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>

@@ -1,0 +1,184 @@
+"""The node graph at scale: discovery past 32 participants on loopback only, bad profiles,
+one process per node at N = 9 (37 processes) equal to ``simulate``."""
+from __future__ import annotations
+
+import os
+import socket
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vessel_formation import dds_profile
+from vessel_formation.bag import read_run_bag
+from vessel_formation.cli import generate, simulate
+from vessel_formation.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / 'config' / 'paper_formation.yaml'
+SCRIPT = ROOT / 'scripts' / 'run_formation.sh'
+FIELDS = ('eta', 'nu', 'tau', 'tau_d', 'tau_hat')
+#: a participant slot past rmw_fastrtps's 32 (LOCALHOST) that no test process takes
+HIGH_SLOT = 120
+#: RTPS parameter ids of the locators a participant announces (SPDP)
+LOCATOR_PIDS = {0x31: 'default unicast', 0x32: 'metatraffic unicast',
+                0x33: 'metatraffic multicast', 0x48: 'default multicast'}
+LOCATOR_UDPV4, LOCATOR_SHM = 1, 16
+
+
+def _local_env(domain: int) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items()
+           if k not in (*dds_profile.PROFILE_VARS, dds_profile.MARKER_VAR, 'ROS_STATIC_PEERS')}
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return env
+
+
+def spdp_locators(datagram: bytes) -> list[tuple[str, int, str]]:
+    """(kind of list, locator kind, address) of every locator in an SPDP announcement."""
+    assert datagram[:4] == b'RTPS'
+    out, i = [], 20
+    while i + 4 <= len(datagram):
+        sub_id, flags = datagram[i], datagram[i + 1]
+        end = '<' if flags & 1 else '>'
+        length = struct.unpack(end + 'H', datagram[i + 2:i + 4])[0]
+        body = datagram[i + 4:i + 4 + length] if length else datagram[i + 4:]
+        if sub_id == 0x15:                                   # DATA: serialized ParameterList
+            to_inline = struct.unpack(end + 'H', body[2:4])[0]
+            payload = body[4 + to_inline:]
+            pe = '<' if payload[:2] in (b'\x00\x03', b'\x00\x01') else '>'
+            k, plist = 0, payload[4:]
+            while k + 4 <= len(plist):
+                pid, plen = struct.unpack(pe + 'HH', plist[k:k + 4])
+                if pid == 1:                                 # PID_SENTINEL
+                    break
+                if pid in LOCATOR_PIDS:
+                    kind = struct.unpack(pe + 'i', plist[k + 4:k + 8])[0]
+                    raw = plist[k + 12:k + 28]
+                    addr = '.'.join(map(str, raw[12:])) if kind == LOCATOR_UDPV4 else raw.hex()
+                    out.append((LOCATOR_PIDS[pid], kind, addr))
+                k += 4 + plen
+        i += 4 + length if length else len(datagram)
+    return out
+
+
+def test_shipped_profile_announces_loopback_only_and_reaches_slots_past_32(ros_domain: int
+                                                                             ) -> None:
+    """A node started the way the run scripts start it announces only 127.0.0.1 (and shared
+    memory) and sends its announcement to participant slot 120 (rmw's own setting: 0-31)."""
+    env = _local_env(ros_domain)
+    dds_profile.apply(env)
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+    port = 7400 + 250 * ros_domain + 10 + 2 * HIGH_SLOT     # metatraffic unicast of the slot
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(('127.0.0.1', port))
+        sock.settimeout(30.0)
+        node = subprocess.Popen([sys.executable, '-c', 'import rclpy, time; rclpy.init(); '
+                                 'n = rclpy.create_node("announcer"); time.sleep(8)'], env=env)
+        try:
+            datagram, _ = sock.recvfrom(65536)
+        finally:
+            node.kill()
+            node.wait()
+    locators = spdp_locators(datagram)
+    udp = [(what, addr) for what, kind, addr in locators if kind == LOCATOR_UDPV4]
+    assert udp, locators
+    assert all(addr == '127.0.0.1' for _, addr in udp), locators
+    assert {kind for _, kind, _ in locators} <= {LOCATOR_UDPV4, LOCATOR_SHM}, locators
+    assert not [x for x in locators if 'multicast' in x[0]], locators
+
+
+def test_rmw_localhost_alone_would_announce_other_interfaces_or_not_reach_slot_120(
+        ros_domain: int) -> None:
+    """Why the profile exists: without it no announcement reaches slot 120 (the 32-slot
+    limit), so a 33rd process of the host is never discovered."""
+    port = 7400 + 250 * ros_domain + 10 + 2 * HIGH_SLOT
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(('127.0.0.1', port))
+        sock.settimeout(8.0)
+        node = subprocess.Popen([sys.executable, '-c', 'import rclpy, time; rclpy.init(); '
+                                 'n = rclpy.create_node("announcer"); time.sleep(6)'],
+                                env=_local_env(ros_domain))
+        try:
+            with pytest.raises(socket.timeout):
+                sock.recvfrom(65536)
+        finally:
+            node.kill()
+            node.wait()
+
+
+def test_discovery_env_choices(tmp_path: Path) -> None:
+    ours = str(dds_profile.shipped_profile())
+    local = dds_profile.discovery_env({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    assert local['FASTRTPS_DEFAULT_PROFILES_FILE'] == ours
+    assert local['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+    applied = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    dds_profile.apply(applied)
+    assert dds_profile.discovery_env(applied) == local          # idempotent
+    # multi-host: widened later, or static peers: ours is taken back
+    widened = {**applied, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
+    dds_profile.apply(widened)
+    assert widened == {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
+    peers = {**applied, 'ROS_STATIC_PEERS': '10.0.0.2'}
+    dds_profile.apply(peers)
+    assert peers == {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_STATIC_PEERS': '10.0.0.2'}
+    assert dds_profile.discovery_env({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}) == {}
+    # a profile of the user's own: kept, once checked
+    own = tmp_path / 'mine.xml'
+    own.write_text('<?xml version="1.0"?><dds><profiles/></dds>')
+    env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'FASTDDS_DEFAULT_PROFILES_FILE': str(own)}
+    assert dds_profile.discovery_env(env) == {}
+
+
+@pytest.mark.parametrize('content, problem', [
+    (None, 'cannot be read'),
+    ('<dds><profiles>', 'not well-formed XML'),
+    ('<yaml/>', 'root element'),
+])
+def test_bad_user_profile_is_refused_before_any_node_starts(tmp_path: Path, ros_domain: int,
+                                                           content: str | None, problem: str
+                                                           ) -> None:
+    profile = tmp_path / 'profile.xml'
+    if content is not None:
+        profile.write_text(content)
+    with pytest.raises(ConfigError, match=problem):
+        dds_profile.discovery_env({'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)})
+    env = dict(_local_env(ros_domain), FASTRTPS_DEFAULT_PROFILES_FILE=str(profile))
+    out = tmp_path / 'bag'
+    proc = subprocess.run(['bash', str(SCRIPT), str(PAPER), '--duration', '0.1', '--out',
+                           str(out)], env=env, capture_output=True, text=True, timeout=120,
+                          stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2, proc.stderr
+    assert f'FASTRTPS_DEFAULT_PROFILES_FILE={profile}' in proc.stderr
+    assert problem in proc.stderr
+    assert 'ready' not in proc.stderr and not out.exists()        # nothing started
+    # a node started by hand refuses it too, before it joins DDS
+    node = subprocess.run([sys.executable, '-m', 'vessel_formation.nodes.vessel_sim',
+                           '--ros-args', '-p', f'scenario_file:={PAPER}'], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert node.returncode == 2 and problem in node.stderr, node.stderr
+
+
+def test_one_process_per_node_at_n9_starts_and_equals_simulate(tmp_path: Path,
+                                                               ros_domain: int) -> None:
+    """37 processes (past the old 32-participant limit): the run connects, completes 1 s of
+    lock-step, and its bag is `simulate`'s bit for bit."""
+    scenario = tmp_path / 'n9.yaml'
+    assert generate.main(['--n', '9', '--duration', '1', '--out', str(scenario)]) == 0
+    out, ref = tmp_path / 'graph', tmp_path / 'ref'
+    env = _local_env(ros_domain)
+    # start-up is CPU-bound on a small machine: 37 Python processes import rclpy at once
+    proc = subprocess.run(['bash', str(SCRIPT), str(scenario), '--out', str(out),
+                           '--startup-timeout', '600', '--timeout', '120'], env=env,
+                          capture_output=True, text=True, timeout=1800,
+                          stdin=subprocess.DEVNULL)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert simulate.main([str(scenario), '--out', str(ref), '--quiet']) == 0
+    got, want = read_run_bag(out), read_run_bag(ref)
+    assert len(got.tracks) == 9
+    for v, track in want.tracks.items():
+        assert got.tracks[v].stamp_ns.size == 101
+        for f in FIELDS:
+            assert np.array_equal(getattr(got.tracks[v], f), getattr(track, f)), (v, f)
