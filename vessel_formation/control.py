@@ -22,17 +22,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from vessel_formation.dynamics import J, ssa
+from vessel_formation.dynamics import ssa_float
 from vessel_formation.errors import ConfigError
 from vessel_formation.graph import CommGraph
-from vessel_formation.validate import (as_bool, as_float, as_mapping, as_str, as_vector,
-                                       check_keys)
-
+from vessel_formation.validate import as_bool, as_float, as_mapping, as_str, as_vector, check_keys
 
 # ------------------------------------------------------------------------------ reference
 
@@ -114,15 +112,28 @@ def pid_gains_from_config(cfg: Any, field: str = 'controller') -> PidGains:
 
 # ----------------------------------------------------------------------------- controller
 
+_F3 = tuple[float, float, float]
+
+
+def _f3(value: Any) -> _F3:
+    a, b, c = (value.tolist() if isinstance(value, np.ndarray) else (float(x) for x in value))
+    return a, b, c
+
+
 @dataclass
 class _PidState:
-    integral: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Integrated error [m s, m s, rad s], last stamp [s] and command [N, N, N m], as floats."""
+
+    integral: _F3 = (0.0, 0.0, 0.0)
     t: float | None = None
-    command: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    command: _F3 = (0.0, 0.0, 0.0)
 
 
 class FormationController:
-    """One vessel's formation PID. Call :meth:`update` once per sample with fresh odometry."""
+    """One vessel's formation PID. Call :meth:`update` once per sample with fresh odometry.
+
+    The arithmetic runs on plain floats (three axes written out), which costs a fraction of
+    numpy's per-call overhead on 3-vectors."""
 
     def __init__(self, vessel: str, graph: CommGraph, offsets: Mapping[str, np.ndarray],
                  gains: PidGains, reference: LineReference) -> None:
@@ -135,18 +146,21 @@ class FormationController:
         self.b = graph.reference_gain(vessel)
         self.offsets = {v: np.asarray(offsets[v], dtype=float)
                         for v in [vessel, *self.neighbour_weights]}
+        self._off = {v: _f3(d) for v, d in self.offsets.items()}
         self._norm = self.b + sum(self.neighbour_weights.values())
+        self._kp, self._ki, self._kd = _f3(gains.kp), _f3(gains.ki), _f3(gains.kd)
+        self._tau_max = _f3(gains.tau_max)
         self._state = _PidState()
 
     @property
     def command(self) -> np.ndarray:
         """The last command [N, N, N m] (body frame)."""
-        return self._state.command.copy()
+        return np.array(self._state.command)
 
     @property
     def integral(self) -> np.ndarray:
         """The integrated formation error [m s, m s, rad s]."""
-        return self._state.integral.copy()
+        return np.array(self._state.integral)
 
     def reset(self) -> None:
         self._state = _PidState()
@@ -155,24 +169,40 @@ class FormationController:
               neighbours: Mapping[str, tuple[np.ndarray, np.ndarray]]
               ) -> tuple[np.ndarray, np.ndarray]:
         """Formation error e_i and its rate (world frame), see the module docstring."""
-        d_i = self.offsets[self.vessel]
-        own = eta - d_i
-        own_rate = J(eta[2]) @ nu
-        e = np.zeros(3)
-        e_dot = np.zeros(3)
-        if self.b:
-            eta_ref, eta_ref_dot = self.reference.at(t)
-            diff = own - eta_ref
-            diff[2] = ssa(diff[2])
-            e += self.b * diff
-            e_dot += self.b * (own_rate - eta_ref_dot)
+        nb = {j: (_f3(e), _f3(n)) for j, (e, n) in neighbours.items()}
+        e, e_dot = self._error(float(t), _f3(eta), _f3(nu), nb)
+        return np.array(e), np.array(e_dot)
+
+    def _error(self, t: float, eta: _F3, nu: _F3, nb: Mapping[str, tuple[_F3, _F3]]
+               ) -> tuple[_F3, _F3]:
+        dx, dy, dp = self._off[self.vessel]
+        ox, oy, op = eta[0] - dx, eta[1] - dy, eta[2] - dp
+        rx, ry, rp = _rate(eta[2], nu)
+        e0 = e1 = e2 = 0.0
+        f0 = f1 = f2 = 0.0
+        b = self.b
+        if b:
+            ref = self.reference
+            c, s = math.cos(ref.course_rad), math.sin(ref.course_rad)
+            U = ref.speed_m_s
+            e0 += b * (ox - (ref.start[0] + U * t * c))
+            e1 += b * (oy - (ref.start[1] + U * t * s))
+            e2 += b * ssa_float(op - ref.course_rad)
+            f0 += b * (rx - U * c)
+            f1 += b * (ry - U * s)
+            f2 += b * (rp - 0.0)
         for j, a_ij in self.neighbour_weights.items():
-            eta_j, nu_j = neighbours[j]
-            diff = own - (eta_j - self.offsets[j])
-            diff[2] = ssa(diff[2])
-            e += a_ij * diff
-            e_dot += a_ij * (own_rate - J(eta_j[2]) @ nu_j)
-        return e / self._norm, e_dot / self._norm
+            (jx, jy, jp), nu_j = nb[j]
+            kx, ky, kp = self._off[j]
+            qx, qy, qp = _rate(jp, nu_j)
+            e0 += a_ij * (ox - (jx - kx))
+            e1 += a_ij * (oy - (jy - ky))
+            e2 += a_ij * ssa_float(op - (jp - kp))
+            f0 += a_ij * (rx - qx)
+            f1 += a_ij * (ry - qy)
+            f2 += a_ij * (rp - qp)
+        n = self._norm
+        return (e0 / n, e1 / n, e2 / n), (f0 / n, f1 / n, f2 / n)
 
     def update(self, t: float, eta: np.ndarray, nu: np.ndarray,
                neighbours: Mapping[str, tuple[np.ndarray, np.ndarray]],
@@ -184,11 +214,13 @@ class FormationController:
         leaves the state unchanged.
         """
         st = self._state
-        values = [np.asarray(eta, float), np.asarray(nu, float)]
-        values += [np.asarray(x, float) for pair in neighbours.values() for x in pair]
-        if tau_hat is not None:
-            values.append(np.asarray(tau_hat, float))
-        if not math.isfinite(t) or not all(np.all(np.isfinite(x)) for x in values):
+        own_eta, own_nu = _f3(eta), _f3(nu)
+        nb = {j: (_f3(e), _f3(n)) for j, (e, n) in neighbours.items()}
+        est = None if tau_hat is None else _f3(tau_hat)
+        values = [*own_eta, *own_nu, *(x for pair in nb.values() for v in pair for x in v)]
+        if est is not None:
+            values += est
+        if not math.isfinite(t) or not all(map(math.isfinite, values)):
             raise ValueError(f'{self.vessel}: non-finite input rejected at t={t!r}')
         missing = set(self.neighbour_weights) - set(neighbours)
         if missing:
@@ -198,23 +230,39 @@ class FormationController:
                 return self.command
             if t < st.t:
                 raise ValueError(f'{self.vessel}: stamp {t!r} s older than last {st.t!r} s')
-        g = self.gains
-        e, e_dot = self.error(t, np.asarray(eta, float), np.asarray(nu, float), neighbours)
-        R_T = J(float(eta[2])).T
+        (e0, e1, e2), (f0, f1, f2) = self._error(float(t), own_eta, own_nu, nb)
+        c, s = math.cos(own_eta[2]), math.sin(own_eta[2])
+        kp, ki, kd = self._kp, self._ki, self._kd
+        ff = est if self.gains.feedforward else None
 
-        def body_command(integral: np.ndarray) -> np.ndarray:
-            tau = R_T @ (-(g.kp * e) - g.ki * integral - g.kd * e_dot)
-            if g.feedforward and tau_hat is not None:
-                tau = tau - np.asarray(tau_hat, float)
-            return tau
+        def body_command(i: _F3) -> _F3:
+            """J(psi)^T (-Kp e - Ki integral - Kd e_dot) [- tau_hat]."""
+            w0 = -(kp[0] * e0) - ki[0] * i[0] - kd[0] * f0
+            w1 = -(kp[1] * e1) - ki[1] * i[1] - kd[1] * f1
+            w2 = -(kp[2] * e2) - ki[2] * i[2] - kd[2] * f2
+            t0, t1, t2 = c * w0 + s * w1, -s * w0 + c * w1, w2
+            if ff is not None:
+                return t0 - ff[0], t1 - ff[1], t2 - ff[2]
+            return t0, t1, t2
 
         integral = st.integral
+        lim = self._tau_max
         if st.t is not None:
-            candidate = st.integral + (t - st.t) * e
+            dt = t - st.t
+            candidate = (st.integral[0] + dt * e0, st.integral[1] + dt * e1,
+                         st.integral[2] + dt * e2)
             unsat = body_command(candidate)
-            over = np.abs(unsat) > g.tau_max
-            deeper = np.abs(unsat) > np.abs(body_command(st.integral))
-            integral = st.integral if np.any(over & deeper) else candidate
-        tau = np.clip(body_command(integral), -g.tau_max, g.tau_max)
+            held = body_command(st.integral)
+            deeper_into_saturation = any(abs(x) > m and abs(x) > abs(y)
+                                         for x, y, m in zip(unsat, held, lim))
+            integral = st.integral if deeper_into_saturation else candidate
+        tau = tuple(min(max(x, -m), m) for x, m in zip(body_command(integral), lim))
         self._state = _PidState(integral=integral, t=float(t), command=tau)
-        return tau.copy()
+        return np.array(tau)
+
+
+def _rate(psi: float, nu: _F3) -> _F3:
+    """eta_dot = J(psi) nu, eq. (4)."""
+    c, s = math.cos(psi), math.sin(psi)
+    u, v, r = nu
+    return c * u - s * v, s * u + c * v, r

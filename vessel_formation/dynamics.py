@@ -48,14 +48,19 @@ def seen_eta(eta: np.ndarray) -> np.ndarray:
 def ssa(angle: Any) -> Any:
     """Smallest signed angle: ``angle`` [rad] wrapped to [-pi, pi) (scalar or array)."""
     if np.ndim(angle) == 0:
-        out = math.fmod(float(angle) + math.pi, _TWO_PI)
-        if out < 0.0:
-            out += _TWO_PI
-        out -= math.pi
-        # rounding can land exactly on +pi (e.g. for tiny negative angle + pi)
-        return -math.pi if out >= math.pi else out
+        return ssa_float(float(angle))
     arr = np.mod(np.asarray(angle, dtype=float) + math.pi, _TWO_PI) - math.pi
     return np.where(arr >= math.pi, -math.pi, arr)
+
+
+def ssa_float(angle: float) -> float:
+    """:func:`ssa` of one float [rad], to [-pi, pi)."""
+    out = math.fmod(angle + math.pi, _TWO_PI)
+    if out < 0.0:
+        out += _TWO_PI
+    out -= math.pi
+    # rounding can land exactly on +pi (e.g. for tiny negative angle + pi)
+    return -math.pi if out >= math.pi else out
 
 
 def _vec3(value: Any, name: str) -> tuple[float, float, float]:
@@ -85,20 +90,8 @@ def rk4_step(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau: Any
     ``ValueError`` if ``h`` is not a finite positive number or ``substeps`` is not an
     integer >= 1.
     """
-    if isinstance(h, bool) or not isinstance(h, (int, float, np.floating)) \
-            or not math.isfinite(h) or h <= 0.0:
-        raise ValueError(f'step h must be a finite number > 0, got {h!r}')
-    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) \
-            or substeps < 1:
-        raise ValueError(f'substeps must be an integer >= 1, got {substeps!r}')
-    x, y, psi = _vec3(eta, 'eta')
-    u, v, r = _vec3(nu, 'nu')
+    _check_step(h, substeps)
     t1, t2, t3 = _vec3(tau, 'tau')
-    t0 = float(t)
-    hs = float(h) / int(substeps)
-    half = 0.5 * hs
-    sixth = hs / 6.0
-    accel = model.nu_dot_floats
 
     def wrench(time: float) -> tuple[float, float, float]:
         if disturbance is None:
@@ -106,30 +99,56 @@ def rk4_step(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau: Any
         d1, d2, d3 = _vec3(disturbance(time), 'disturbance(t)')
         return t1 + d1, t2 + d2, t3 + d3
 
+    state = integrate(model.nu_dot_floats, (*_vec3(eta, 'eta'), *_vec3(nu, 'nu')), float(t),
+                      float(h), int(substeps), wrench)
+    return np.array(state[:3]), np.array(state[3:])
+
+
+def _check_step(h: Any, substeps: Any) -> None:
+    if isinstance(h, bool) or not isinstance(h, (int, float, np.floating)) \
+            or not math.isfinite(h) or h <= 0.0:
+        raise ValueError(f'step h must be a finite number > 0, got {h!r}')
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) \
+            or substeps < 1:
+        raise ValueError(f'substeps must be an integer >= 1, got {substeps!r}')
+
+
+#: the vessel state as six floats (x, y, psi, u, v, r) [m, m, rad, m/s, m/s, rad/s]
+State = tuple[float, float, float, float, float, float]
+#: body acceleration M^-1 (f - n(nu)) of a model: (u, v, r, f1, f2, f3) -> (u', v', r')
+Accel = Callable[[float, float, float, float, float, float], tuple[float, float, float]]
+#: the total body wrench at a time [s]: (f1, f2, f3) [N, N, N*m]
+Wrench = Callable[[float], tuple[float, float, float]]
+
+
+def rhs(accel: Accel, psi: float, u: float, v: float, r: float, f1: float, f2: float,
+        f3: float) -> State:
+    """The right-hand side of eq. (4)-(5): (x', y', psi', u', v', r') for the total body
+    wrench (f1, f2, f3). The one place a further (state-dependent) force term belongs."""
+    c, s = math.cos(psi), math.sin(psi)
+    du, dv, dr = accel(u, v, r, f1, f2, f3)
+    return c * u - s * v, s * u + c * v, r, du, dv, dr
+
+
+def integrate(accel: Accel, state: State, t0: float, h: float, substeps: int,
+              wrench: Wrench) -> State:
+    """Classic RK4 over [t0, t0 + h] in ``substeps`` sub-steps on plain floats (no numpy):
+    ``wrench(t)`` is evaluated at the stage times t0 + i h/substeps and their midpoints."""
+    x, y, psi, u, v, r = state
+    hs = h / substeps
+    half = 0.5 * hs
+    sixth = hs / 6.0
     f_start = wrench(t0)
-    for i in range(int(substeps)):
-        ts = t0 + i * hs
-        f_mid = wrench(ts + half)
+    for i in range(substeps):
+        f_mid = wrench(t0 + i * hs + half)
         f_end = wrench(t0 + (i + 1) * hs)
-        # stage 1
-        c, s = math.cos(psi), math.sin(psi)
-        kx1, ky1, kp1 = c * u - s * v, s * u + c * v, r
-        ku1, kv1, kr1 = accel(u, v, r, *f_start)
-        # stage 2
-        ps, us, vs, rs = psi + half * kp1, u + half * ku1, v + half * kv1, r + half * kr1
-        c, s = math.cos(ps), math.sin(ps)
-        kx2, ky2, kp2 = c * us - s * vs, s * us + c * vs, rs
-        ku2, kv2, kr2 = accel(us, vs, rs, *f_mid)
-        # stage 3
-        ps, us, vs, rs = psi + half * kp2, u + half * ku2, v + half * kv2, r + half * kr2
-        c, s = math.cos(ps), math.sin(ps)
-        kx3, ky3, kp3 = c * us - s * vs, s * us + c * vs, rs
-        ku3, kv3, kr3 = accel(us, vs, rs, *f_mid)
-        # stage 4
-        ps, us, vs, rs = psi + hs * kp3, u + hs * ku3, v + hs * kv3, r + hs * kr3
-        c, s = math.cos(ps), math.sin(ps)
-        kx4, ky4, kp4 = c * us - s * vs, s * us + c * vs, rs
-        ku4, kv4, kr4 = accel(us, vs, rs, *f_end)
+        kx1, ky1, kp1, ku1, kv1, kr1 = rhs(accel, psi, u, v, r, *f_start)
+        kx2, ky2, kp2, ku2, kv2, kr2 = rhs(accel, psi + half * kp1, u + half * ku1,
+                                           v + half * kv1, r + half * kr1, *f_mid)
+        kx3, ky3, kp3, ku3, kv3, kr3 = rhs(accel, psi + half * kp2, u + half * ku2,
+                                           v + half * kv2, r + half * kr2, *f_mid)
+        kx4, ky4, kp4, ku4, kv4, kr4 = rhs(accel, psi + hs * kp3, u + hs * ku3,
+                                           v + hs * kv3, r + hs * kr3, *f_end)
         x += sixth * (kx1 + 2.0 * kx2 + 2.0 * kx3 + kx4)
         y += sixth * (ky1 + 2.0 * ky2 + 2.0 * ky3 + ky4)
         psi += sixth * (kp1 + 2.0 * kp2 + 2.0 * kp3 + kp4)
@@ -137,4 +156,22 @@ def rk4_step(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau: Any
         v += sixth * (kv1 + 2.0 * kv2 + 2.0 * kv3 + kv4)
         r += sixth * (kr1 + 2.0 * kr2 + 2.0 * kr3 + kr4)
         f_start = f_end
-    return np.array([x, y, psi]), np.array([u, v, r])
+    return x, y, psi, u, v, r
+
+
+def rk4_linear_disturbance(model: VesselModel, state: State, t0: float, h: float,
+                           tau: tuple[float, float, float], d0: tuple[float, float, float],
+                           d1: tuple[float, float, float], substeps: int) -> State:
+    """:func:`rk4_step` on floats for the simulator's inputs: ``tau`` held, tau_d linear
+    from ``d0`` at t0 to ``d1`` at t0 + h (first-order hold) [N, N, N*m]; the same
+    arithmetic as ``rk4_step`` with ``disturbance(t) = d0 + (t - t0) (d1 - d0) / h``."""
+    _check_step(h, substeps)
+    t1, t2, t3 = tau
+    a1, a2, a3 = d0
+    s1, s2, s3 = (d1[0] - a1) / h, (d1[1] - a2) / h, (d1[2] - a3) / h
+
+    def wrench(time: float) -> tuple[float, float, float]:
+        dt = time - t0
+        return t1 + (a1 + dt * s1), t2 + (a2 + dt * s2), t3 + (a3 + dt * s3)
+
+    return integrate(model.nu_dot_floats, state, t0, h, substeps, wrench)

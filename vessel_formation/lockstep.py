@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from vessel_formation.control import FormationController
-from vessel_formation.dynamics import rk4_step
+from vessel_formation.dynamics import State, rk4_linear_disturbance
 from vessel_formation.faults import VelocityNoise
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
 from vessel_formation.models import VesselModel
@@ -33,26 +33,36 @@ def stamp_to_s(stamp_ns: int) -> float:
 
 
 class VesselSimulator:
-    """One vessel's state, advanced one sample interval at a time."""
+    """One vessel's state, advanced one sample interval at a time (six floats inside;
+    ``eta`` and ``nu`` are fresh arrays)."""
 
     def __init__(self, model: VesselModel, eta0: np.ndarray, nu0: np.ndarray,
                  substeps: int) -> None:
         self.model = model
-        self.eta = np.array(eta0, dtype=float)
-        self.nu = np.array(nu0, dtype=float)
+        self.state: State = (*_floats3(eta0), *_floats3(nu0))
         self.substeps = substeps
 
-    def advance(self, t0_s: float, h_s: float, tau: np.ndarray, tau_d0: np.ndarray,
-                tau_d1: np.ndarray) -> None:
+    @property
+    def eta(self) -> np.ndarray:
+        """[x, y, psi] [m, m, rad], world frame."""
+        return np.array(self.state[:3])
+
+    @property
+    def nu(self) -> np.ndarray:
+        """[u, v, r] [m/s, m/s, rad/s], body frame."""
+        return np.array(self.state[3:])
+
+    def advance(self, t0_s: float, h_s: float, tau: Any, tau_d0: Any, tau_d1: Any) -> None:
         """Integrate over [t0, t0 + h] with tau held and tau_d linear from tau_d0 to tau_d1."""
-        d0 = np.asarray(tau_d0, dtype=float)
-        slope = (np.asarray(tau_d1, dtype=float) - d0) / h_s
+        self.state = rk4_linear_disturbance(self.model, self.state, t0_s, h_s, _floats3(tau),
+                                            _floats3(tau_d0), _floats3(tau_d1),
+                                            self.substeps)
 
-        def tau_d(t: float) -> np.ndarray:
-            return d0 + (t - t0_s) * slope
 
-        self.eta, self.nu = rk4_step(self.model, self.eta, self.nu, t0_s, h_s, tau, tau_d,
-                                     self.substeps)
+def _floats3(value: Any) -> tuple[float, float, float]:
+    a, b, c = (value.tolist() if isinstance(value, np.ndarray)
+               else (float(x) for x in value))
+    return a, b, c
 
 
 class Key(NamedTuple):
