@@ -77,8 +77,75 @@ def test_truncated_messages_are_rejected() -> None:
         WrenchCodec.decode(w[:-8])
 
 
-def test_encoding_is_deterministic() -> None:
-    """Padding bytes are zero (rclpy's serializer leaves them uninitialised)."""
-    a = OdometryCodec('map', 'ab/base_link').encode(1, 2.0, 3.0, 0.0, 1.0, 0.1, 0.2, 0.3)
-    b = OdometryCodec('map', 'ab/base_link').encode(1, 2.0, 3.0, 0.0, 1.0, 0.1, 0.2, 0.3)
-    assert a == b
+def _aligned(offset: int, size: int) -> int:
+    """XCDR1: a primitive of ``size`` bytes is aligned relative to the 4-byte encapsulation
+    header (written out here independently of the codec's own helper)."""
+    return 4 + -(-(offset - 4) // size) * size
+
+
+def _padding(frames: list[str], n_doubles: int) -> tuple[list[int], int]:
+    """(offsets of the padding bytes, total size) of a message laid out as a Header stamp,
+    the CDR strings ``frames`` (uint32 length + bytes + NUL) and ``n_doubles`` float64s."""
+    pad, at = [], 4 + 8                               # encapsulation header + stamp
+    for text in frames:
+        start = _aligned(at, 4)
+        pad += range(at, start)
+        at = start + 4 + len(text.encode()) + 1
+    start = _aligned(at, 8)
+    return pad + list(range(at, start)), start + 8 * n_doubles
+
+
+ODOM_DOUBLES = 3 + 4 + 36 + 6 + 36                    # pose, orientation, 2 covariances, twist
+
+
+HEADER_FRAMES = ['map', 'odom', 'world', 'ab']        # 0, 3, 2, 1 bytes before child_frame_id
+
+
+@pytest.mark.parametrize('frame', HEADER_FRAMES)
+@pytest.mark.parametrize('vessel', FRAMES)
+def test_encoding_zeroes_padding_and_matches_rclpy_byte_for_byte(vessel: str, frame: str
+                                                                 ) -> None:
+    """Padding bytes are zero (rclpy's serializer may leave them uninitialised); every other
+    byte is the one ``serialize_message`` writes; encoding carries nothing over between
+    messages."""
+    codec = OdometryCodec(frame, f'{vessel}/base_link')
+    args = (1_234_567_890_123, 2.0, -3.0, math.sin(0.2), math.cos(0.2), 0.1, 0.2, 0.3)
+    fresh = codec.encode(*args)
+    codec.encode(99, -1e3, 1e3, 0.0, 1.0, -5.0, 5.0, -1.0)     # another message in between
+    assert codec.encode(*args) == fresh
+    pad, size = _padding([frame, f'{vessel}/base_link'], ODOM_DOUBLES)
+    assert len(fresh) == size and fresh[:4] == b'\0\x01\0\0'
+    assert [fresh[i] for i in pad] == [0] * len(pad)
+    m = Odometry()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(args[0], 10**9)
+    m.header.frame_id, m.child_frame_id = frame, f'{vessel}/base_link'
+    m.pose.pose.position.x, m.pose.pose.position.y = args[1], args[2]
+    m.pose.pose.orientation.z, m.pose.pose.orientation.w = args[3], args[4]
+    m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.angular.z = args[5:]
+    theirs = serialize_message(m)
+    assert len(theirs) == size
+    assert [i for i in range(size) if i not in pad and fresh[i] != theirs[i]] == []
+
+    wrench = WrenchCodec(f'{frame}/{vessel}').encode(7, 1.5, -2.5, 0.75)
+    pad, size = _padding([f'{frame}/{vessel}'], 6)
+    assert len(wrench) == size and [wrench[i] for i in pad] == [0] * len(pad)
+    w = WrenchStamped()
+    w.header.stamp.nanosec, w.header.frame_id = 7, f'{frame}/{vessel}'
+    w.wrench.force.x, w.wrench.force.y, w.wrench.torque.z = 1.5, -2.5, 0.75
+    theirs = serialize_message(w)
+    assert len(theirs) == size
+    assert [i for i in range(size) if i not in pad and wrench[i] != theirs[i]] == []
+
+
+def test_padding_cases_cover_every_gap() -> None:
+    """The frame names above give every amount of padding before child_frame_id (0-3 bytes)
+    and before the doubles (0-7 bytes): the padding check above is not vacuous."""
+    first, last = set(), set()
+    for frame in HEADER_FRAMES:
+        for vessel in FRAMES:
+            end = 4 + 8 + 4 + len(frame) + 1               # just past header.frame_id
+            gap = _aligned(end, 4) - end
+            both, _ = _padding([frame, f'{vessel}/base_link'], 0)
+            first.add(gap)
+            last.add(len(both) - gap)
+    assert first == {0, 1, 2, 3} and {0, 1, 3, 5, 7} <= last

@@ -114,9 +114,10 @@ def test_formation_metrics_summary() -> None:
 
 
 def test_nan_errors_do_not_count_as_settled() -> None:
+    """The contract (settling_time's docstring): NaN counts as not settled, so a series that
+    ends in NaN never settled (None, no exception), and a NaN sample marks a stamp like any
+    value above tol."""
     err = np.array([5.0, math.nan, math.nan, math.nan, math.nan])
-    try:
-        t_s = settling_time(T5, err, 1e-3)
-    except ValueError:
-        return
-    assert t_s is None
+    assert settling_time(T5, err, 1e-3) is None
+    assert settling_time(T5, np.array([5.0, math.nan, 1e-4, 1e-4, 1e-4]), 1e-3) == 1.0
+    assert settling_time(T5, np.array([1e-4, 1e-4, 1e-4, math.nan, 1e-4]), 1e-3) == 3.0

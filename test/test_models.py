@@ -151,7 +151,20 @@ def test_skjetne_damping_not_dissipative_at_low_speed() -> None:
     nu = np.array([0.0, 0.05, -0.05])
     power = nu @ m.D(nu) @ nu
     assert power < 0.0
-    assert power == pytest.approx(-0.006355, abs=1e-6)
+    # The derivation of -0.006355 W from the published hydrodynamic derivatives (Skjetne,
+    # Smogeli and Fossen, MIC 25(1), 2004), written out here independently of the preset.
+    # With u = 0 only the sway/yaw block acts: power = d22 v^2 + (d23 + d32) v r + d33 r^2.
+    Y_v, Y_vv, Y_rv, Y_r, Y_vr, Y_rr = -0.88965, -36.47287, -0.805, -7.250, -0.845, -3.450
+    N_v, N_vv, N_rv, N_r, N_vr, N_rr = 0.03130, 3.95645, 0.130, -1.900, 0.080, -0.750
+    v, r = 0.05, -0.05
+    d22 = -Y_v - Y_vv * abs(v) - Y_rv * abs(r)       # 0.88965 + 1.8236435 + 0.04025
+    d23 = -Y_r - Y_vr * abs(v) - Y_rr * abs(r)       # 7.25 + 0.04225 + 0.1725
+    d32 = -N_v - N_vv * abs(v) - N_rv * abs(r)       # -0.0313 - 0.1978225 - 0.0065
+    d33 = -N_r - N_vr * abs(v) - N_rr * abs(r)       # 1.9 - 0.004 + 0.0375
+    derived = d22 * v * v + (d23 + d32) * v * r + d33 * r * r
+    # = 0.00688386 - 0.01807282 + 0.00483375 = -0.00635521 W
+    assert derived == pytest.approx(-0.006355, abs=1e-6)
+    assert power == pytest.approx(derived, rel=1e-12, abs=1e-15)
     # and more generally: there is such a nu with |v|, |r| <= 0.1 (grid search)
     g = np.linspace(-0.1, 0.1, 41)
     negative = [(v, r) for v in g for r in g

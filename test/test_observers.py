@@ -387,7 +387,7 @@ def test_smooth_law_at_ke2_equal_pi_misses_tolerance_sign_law_does_not() -> None
     t, est, tau_d = run('tsmo', 'leader', duration_s=12.0, gains={'ke2': PI_LEADER})
     met = estimation_metrics(t, est, tau_d, tol=1e-3, ss_start_s=5.0)
     assert 1.5e-3 < met.rms_ss < 3e-3
-    assert met.t_s is None or met.t_s > 11.0
+    assert met.t_s is None          # never: the error is above 1e-3 N at the run's last sample
     _, est_sign, _ = run('tsmo_sign', 'leader', duration_s=12.0, gains={'ke2': PI_LEADER})
     _, est_paper, _ = run('tsmo_sign', 'leader', duration_s=12.0)
     np.testing.assert_array_equal(est_sign, est_paper)
