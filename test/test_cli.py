@@ -8,8 +8,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from vessel_formation.analysis import run_report
 from vessel_formation.bag import read_run_bag
 from vessel_formation.cli import paper_table, report, simulate
+from vessel_formation.metrics import rms_over
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'
@@ -149,10 +151,27 @@ def test_paper_table_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert set(result['table1']) == {'tsmo', 'ftdo', 'ecdo', 'nonlinear'}
     assert len(result['ivb']['runs']) == 4
     assert all(k >= 8.21 for k in result['ivb']['ke2'])
-    # every number comes from a bag written in this run
-    for entry in result['table1'].values():
-        assert (Path(entry['bag']) / 'metadata.yaml').is_file()
-    assert (out / 'paper_table.md').read_text().startswith('# Table I')
+    # every number comes from a bag written in this run: recompute each entry from its bag
+    md = (out / 'paper_table.md').read_text()
+    assert md.startswith('# Table I')
+    entries = [*result['table1'].values(), *result['ivb']['runs']]
+    assert len({e['bag'] for e in entries}) == len(entries) == 4 + 4
+    for entry in entries:
+        assert Path(entry['bag']).parent == out
+        rep = run_report(read_run_bag(entry['bag']))
+        assert entry['vessels'] == rep['vessels'] and entry['formation'] == rep['formation']
+        vv = rep['vessels'].values()
+        assert entry['ts_paper_rms'] == rms_over([m['t_s_paper'] for m in vv])
+        assert entry['ts_tol_rms'] == rms_over([m['t_s'] for m in vv])
+    # ... and the printed table shows those numbers
+    rows = {cells[0]: cells[1:] for line in md.splitlines() if line.startswith('| measured')
+            for cells in [[c.strip() for c in line.strip().strip('|').split('|')]]}
+    for i, (m, _) in enumerate(paper_table.ESTIMATORS):
+        got = result['table1'][m]
+        assert rows['measured: ‖e‖_R vessel_2, whole run [N]'][i] == \
+            f"{got['vessels']['vessel_2']['rms_all']:.2e}"
+        assert rows['measured: ‖t_s‖_RMS, paper definition [s]'][i] == \
+            f"{got['ts_paper_rms']:.2f}"
     assert result['runner'] == 'inprocess' and result['ivb_duration_s'] == 1.0
     shutil.rmtree(out)
 
