@@ -23,6 +23,19 @@ EXECUTABLES = {
     'generate': 'vessel_formation.cli.generate:main',
     'study': 'vessel_formation.cli.study:main',
     'vessel_nodes': 'vessel_formation.nodes.vessel_nodes:main',
+    'tune': 'vessel_formation.cli.tune:main',
+}
+
+# observer name -> object reference, the same table as observers.BUILTIN_ENTRY_POINTS
+# (test_observer_plugins checks they agree; setup.py cannot import the package)
+OBSERVER_GROUP = 'vessel_formation.observers'
+OBSERVERS = {
+    'nonlinear_sign': 'vessel_formation.observers:NONLINEAR_SIGN_PLUGIN',
+    'tsmo_sign': 'vessel_formation.observers:TSMO_SIGN_PLUGIN',
+    'nonlinear': 'vessel_formation.observers:NONLINEAR_PLUGIN',
+    'tsmo': 'vessel_formation.observers:TSMO_PLUGIN',
+    'ecdo': 'vessel_formation.observers:ECDO_PLUGIN',
+    'ftdo': 'vessel_formation.observers:FTDO_PLUGIN',
 }
 
 setup(
@@ -45,5 +58,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
+        # the built-in observers register through the same group as plugins do
+        # (docs/observer_plugins.md); the table is vessel_formation.observers.BUILTIN_ENTRY_POINTS
+        OBSERVER_GROUP: [f'{name} = {target}' for name, target in OBSERVERS.items()],
     },
 )

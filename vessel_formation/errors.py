@@ -44,3 +44,8 @@ class ConfigError(VesselFormationError, ValueError):
 
 class BagError(VesselFormationError):
     """A bag is missing, unreadable, incomplete, or would be overwritten."""
+
+
+class ObserverFailure(VesselFormationError):
+    """A plugin observer raised or returned a non-finite estimate during a run; the message
+    names the plugin and the distribution it comes from."""

@@ -36,15 +36,18 @@ depending on the BLAS it runs on).
 """
 from __future__ import annotations
 
+import importlib
+import importlib.metadata
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, fields
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from enum import Enum
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from vessel_formation.errors import ConfigError
+from vessel_formation.errors import ConfigError, ObserverFailure
 from vessel_formation.validate import as_bool, as_float, as_int, as_mapping, check_keys
 
 
@@ -59,16 +62,38 @@ class ObserverMethod(str, Enum):
     FTDO = 'ftdo'                       # finite-time DO, super-twisting (DESIGN.md section 4)
 
 
+#: the built-in observers' names (every registered name: :func:`observer_names`)
 OBSERVER_NAMES: tuple[str, ...] = tuple(m.value for m in ObserverMethod)
 
 
-def parse_method(name: Any, field: str = 'observer.method') -> ObserverMethod:
-    """Map a name to an :class:`ObserverMethod`, listing the valid names on failure."""
-    try:
-        return ObserverMethod(name)
-    except ValueError:
-        raise ConfigError(field, f'unknown observer; expected one of {list(OBSERVER_NAMES)}',
-                          value=name) from None
+class PluginMethod(str):
+    """The name of a plugin observer; like an :class:`ObserverMethod` it has ``.value``."""
+
+    __slots__ = ()
+
+    @property
+    def value(self) -> str:
+        return str(self)
+
+    def __repr__(self) -> str:
+        return f'PluginMethod({str(self)!r})'
+
+
+#: what names an observer: a built-in's enum member or a plugin's name (both are ``str``)
+Method = ObserverMethod | PluginMethod
+
+
+def parse_method(name: Any, field: str = 'observer.method') -> Method:
+    """Map a name to a registered observer, listing the valid names on failure.
+
+    Built-in names give their :class:`ObserverMethod`; plugin names a :class:`PluginMethod`.
+    A plugin that fails to load or a name registered twice is a :class:`ConfigError` naming
+    the plugin and its distribution.
+    """
+    if isinstance(name, ObserverMethod):
+        return name
+    entry = registry().get(name, field)
+    return ObserverMethod(entry.name) if entry.builtin else PluginMethod(entry.name)
 
 
 class Model(Protocol):
@@ -86,6 +111,74 @@ class Model(Protocol):
 
 # ---------------------------------------------------------------------------------- gains
 
+def gain(default: float | int, *, unit: str, description: str, minimum: float | None = None,
+         strict: bool = False, tune: tuple[float, float] | None = None) -> Any:
+    """A gains-dataclass field with its documentation and bounds (see docs/observer_plugins.md).
+
+    ``unit`` and ``description`` become the observer node's ROS parameter description;
+    ``minimum`` (``strict``: exclusive) is checked by :func:`validate_gains`; ``tune`` is the
+    default log-space search range ``(low, high)`` of ``tune`` (None: not tunable by
+    default; an observer's registration may choose other ranges).
+    """
+    meta = {'unit': unit, 'description': description, 'minimum': minimum, 'strict': strict,
+            'tune': tune}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class GainInfo:
+    """One gain of a gains dataclass: name, type (float or int), default and documentation."""
+
+    name: str
+    kind: type
+    default: float | int
+    unit: str
+    description: str
+    minimum: float | None
+    strict: bool
+    tune: tuple[float, float] | None
+
+    @property
+    def text(self) -> str:
+        """``description [unit]``: the ROS parameter description."""
+        return f'{self.description} [{self.unit}]' if self.unit else self.description
+
+
+def gain_info(cls: type) -> tuple[GainInfo, ...]:
+    """The documented gains of a gains dataclass; ``TypeError`` names what is missing."""
+    if not is_dataclass(cls):
+        raise TypeError(f'{getattr(cls, "__name__", cls)!r} is not a dataclass')
+    out = []
+    for f in fields(cls):
+        if f.default is MISSING:
+            raise TypeError(f'gain {f.name!r} of {cls.__name__} has no default')
+        d = f.default
+        if isinstance(d, bool) or not isinstance(d, (int, float)):
+            raise TypeError(f'gain {f.name!r} of {cls.__name__} must default to a float or an '
+                            f'int, not {d!r}')
+        meta = f.metadata
+        if 'unit' not in meta or not meta.get('description'):
+            raise TypeError(f'gain {f.name!r} of {cls.__name__} lacks a unit or a description '
+                            '(declare it with vessel_formation.observers.gain(...))')
+        out.append(GainInfo(name=f.name, kind=type(d), default=d, unit=str(meta['unit']),
+                            description=str(meta['description']),
+                            minimum=meta.get('minimum'), strict=bool(meta.get('strict')),
+                            tune=meta.get('tune')))
+    return tuple(out)
+
+
+def validate_gains(gains: Any) -> None:
+    """Check every gain of a gains dataclass instance against its declaration (finite,
+    integer where declared so, above its minimum); raises :class:`ConfigError`."""
+    for info in gain_info(type(gains)):
+        value = getattr(gains, info.name)
+        if info.kind is int:
+            as_int(value, info.name, **({'min_value': int(info.minimum)}
+                                        if info.minimum is not None else {}))
+        else:
+            as_float(value, info.name, min_value=info.minimum, strict_min=info.strict)
+
+
 @dataclass(frozen=True)
 class TsmoGains:
     """Gains of the TSMO family; defaults are the paper's Section IV-A values.
@@ -94,12 +187,16 @@ class TsmoGains:
     eps [m/s] the boundary-layer width of the smooth laws (30)/(31).
     """
 
-    ke1: float = 275.0
-    ke2: float = 100.25
-    ke3: float = 0.25
-    p: int = 97
-    q: int = 101
-    eps: float = 0.001
+    ke1: float = gain(275.0, unit='N per m/s', description='linear gain ke1', minimum=0.0,
+                      strict=True, tune=(1.0, 1000.0))
+    ke2: float = gain(100.25, unit='N', description='switching gain ke2 (>= pi_i)',
+                      minimum=0.0, tune=(1.0, 1000.0))
+    ke3: float = gain(0.25, unit='N per (m/s)^(p/q)', description='terminal gain ke3',
+                      minimum=0.0)
+    p: int = gain(97, unit='', description='odd numerator p of p/q', minimum=1)
+    q: int = gain(101, unit='', description='odd denominator q > p', minimum=1)
+    eps: float = gain(0.001, unit='m/s', description='boundary layer eps of the smooth laws',
+                      minimum=0.0, strict=True, tune=(1e-4, 100.0))
 
     def __post_init__(self) -> None:
         as_float(self.ke1, 'ke1', min_value=0.0, strict_min=True)
@@ -125,7 +222,8 @@ class TsmoGains:
 class EcdoGains:
     """ECDO gain k0 [1/s]: the estimate is a first-order filter of tau_d with time constant 1/k0."""
 
-    k0: float = 20.0
+    k0: float = gain(20.0, unit='1/s', description='ECDO gain k0', minimum=0.0, strict=True,
+                     tune=(0.05, 100.0))
 
     def __post_init__(self) -> None:
         as_float(self.k0, 'k0', min_value=0.0, strict_min=True)
@@ -135,9 +233,12 @@ class EcdoGains:
 class FtdoGains:
     """FTDO (first-order super-twisting) gains: L [N/s] bounds |d tau_d/dt| per axis."""
 
-    L: float = 1.0
-    lambda0: float = 1.5
-    lambda1: float = 1.1
+    L: float = gain(1.0, unit='N/s', description='FTDO bound L on |d tau_d/dt|', minimum=0.0,
+                    strict=True, tune=(1e-3, 1e3))
+    lambda0: float = gain(1.5, unit='', description='FTDO gain lambda0', minimum=0.0,
+                          strict=True)
+    lambda1: float = gain(1.1, unit='', description='FTDO gain lambda1', minimum=0.0,
+                          strict=True)
 
     def __post_init__(self) -> None:
         as_float(self.L, 'L', min_value=0.0, strict_min=True)
@@ -145,6 +246,7 @@ class FtdoGains:
         as_float(self.lambda1, 'lambda1', min_value=0.0, strict_min=True)
 
 
+#: the built-in observers' gains classes (plugins: :func:`gains_class`)
 GAINS_CLASS: dict[ObserverMethod, type] = {
     ObserverMethod.NONLINEAR_SIGN: TsmoGains,
     ObserverMethod.TSMO_SIGN: TsmoGains,
@@ -155,18 +257,37 @@ GAINS_CLASS: dict[ObserverMethod, type] = {
 }
 
 
-def gains_from_config(method: ObserverMethod, cfg: Mapping[str, Any] | None,
+def _name(method: Any) -> Any:
+    """The registry name of ``method`` (an ObserverMethod's ``str()`` is not its value)."""
+    return method.value if isinstance(method, ObserverMethod) else method
+
+
+def gains_class(method: Any) -> type:
+    """The gains dataclass of the observer called ``method`` (built-in or plugin)."""
+    return registry().get(_name(method), 'observer').gains_class
+
+
+def gains_from_config(method: Any, cfg: Mapping[str, Any] | None,
                       field: str = 'observer') -> Any:
     """Build the gains of ``method`` from a mapping; missing gains take the defaults."""
-    cls = GAINS_CLASS[method]
+    entry = registry().get(_name(method), field)
+    cls = entry.gains_class
     cfg = {} if cfg is None else as_mapping(cfg, field)
     names = [f.name for f in fields(cls)]
     check_keys(cfg, field, optional=names)
     try:
-        return cls(**cfg)
+        gains = cls(**cfg)
+        if not entry.builtin:
+            validate_gains(gains)
+        return gains
     except ConfigError as err:
-        raise ConfigError(f'{field}.{err.field}', err.problem,
+        raise ConfigError(f'{field}.{err.field}', err.problem + entry.blame,
                           **({'value': err.value} if err.value is not None else {})) from err
+    except Exception as err:                 # a plugin's own validation raising anything else
+        if entry.builtin:
+            raise
+        raise ConfigError(field, f'gains rejected: {type(err).__name__}: {err}{entry.blame}',
+                          value=dict(cfg)) from err
 
 
 def gains_to_config(gains: Any) -> dict[str, Any]:
@@ -578,23 +699,369 @@ class FtdoObserver(DisturbanceObserver):
         return self._z1
 
 
-def make_observer(method: ObserverMethod | str, model: Model, gains: Any = None, *,
-                  lag_compensation: bool = True) -> DisturbanceObserver:
-    """Registry entry point: build the observer called ``method`` for ``model``."""
-    method = parse_method(method.value if isinstance(method, ObserverMethod) else method)
+# ------------------------------------------------------------------------------- protocol
+
+@runtime_checkable
+class Observer(Protocol):
+    """What every observer, built-in or plugin, offers (see docs/observer_plugins.md).
+
+    ``update`` takes the velocity ``nu`` [m/s, m/s, rad/s] (body frame) sampled at
+    ``stamp_s`` [s] and the mean control wrench ``tau`` [N, N, N m] applied over
+    (t_prev, stamp_s] (ignored on the first sample) and returns the disturbance estimate
+    [N, N, N m] stamped ``stamp_s``; a repeated stamp returns the previous estimate, an older
+    stamp or a non-finite input raises ``ValueError``. ``reset`` forgets every sample.
+    :class:`DisturbanceObserver` implements all of it around one hook, ``_step``.
+    """
+
+    gains: Any
+
+    def update(self, stamp_s: float, nu: np.ndarray, tau: np.ndarray) -> np.ndarray: ...
+
+    def reset(self) -> None: ...
+
+    @property
+    def estimate(self) -> np.ndarray: ...
+
+
+#: ``build(model, gains, *, lag_compensation) -> Observer``
+Builder = Callable[..., Observer]
+
+
+@dataclass(frozen=True)
+class ObserverPlugin:
+    """What an entry point of the group :data:`ENTRY_POINT_GROUP` names.
+
+    ``gains_class``: a frozen dataclass whose fields are declared with :func:`gain`;
+    ``build(model, gains, *, lag_compensation)``: a new observer; ``tune``: the gains the
+    ``tune`` command searches and their log-space ranges (None: every gain declared with a
+    ``tune`` range; empty: the observer has no tunable gains); ``description``: one line.
+    """
+
+    gains_class: type
+    build: Builder
+    description: str = ''
+    tune: Mapping[str, tuple[float, float]] | None = None
+
+    def tune_ranges(self) -> dict[str, tuple[float, float]]:
+        """The gains ``tune`` searches, with their (low, high) ranges."""
+        if self.tune is not None:
+            return {k: (float(lo), float(hi)) for k, (lo, hi) in self.tune.items()}
+        return {g.name: (float(g.tune[0]), float(g.tune[1]))
+                for g in gain_info(self.gains_class) if g.tune is not None}
+
+
+def _tsmo_family(smooth: bool, terminal: bool) -> Builder:
+    def build(model: Model, gains: TsmoGains, *, lag_compensation: bool = True) -> Observer:
+        return TsmoFamilyObserver(model, gains, smooth=smooth, terminal=terminal,
+                                  lag_compensation=lag_compensation)
+    return build
+
+
+# The built-ins, as registered through the package's own entry points (setup.py); the sign
+# laws ignore eps, so their tuning searches ke1 and ke2 (the smooth laws: ke1 and eps).
+_TSMO_RANGES_SMOOTH = {'ke1': (1.0, 1000.0), 'eps': (1e-4, 100.0)}
+_TSMO_RANGES_SIGN = {'ke1': (1.0, 1000.0), 'ke2': (1.0, 1000.0)}
+NONLINEAR_SIGN_PLUGIN = ObserverPlugin(TsmoGains, _tsmo_family(False, False),
+                                       'nonlinear law (12): ke1 Pi + ke2 sgn(Pi)',
+                                       _TSMO_RANGES_SIGN)
+TSMO_SIGN_PLUGIN = ObserverPlugin(TsmoGains, _tsmo_family(False, True),
+                                  'TSMO (19): ke1 Pi + ke2 sgn(Pi) + ke3 Pi^(p/q)',
+                                  _TSMO_RANGES_SIGN)
+NONLINEAR_PLUGIN = ObserverPlugin(TsmoGains, _tsmo_family(True, False),
+                                  'smooth nonlinear law (30)', _TSMO_RANGES_SMOOTH)
+TSMO_PLUGIN = ObserverPlugin(TsmoGains, _tsmo_family(True, True), 'smooth TSMO (31)',
+                             _TSMO_RANGES_SMOOTH)
+ECDO_PLUGIN = ObserverPlugin(EcdoGains, lambda model, gains, *, lag_compensation=True:
+                             EcdoObserver(model, gains, lag_compensation=lag_compensation),
+                             'exponentially convergent DO (ECDO)')
+FTDO_PLUGIN = ObserverPlugin(FtdoGains, lambda model, gains, *, lag_compensation=True:
+                             FtdoObserver(model, gains, lag_compensation=lag_compensation),
+                             'finite-time DO on the super-twisting differentiator (FTDO)')
+
+#: entry point group of observer plugins
+ENTRY_POINT_GROUP = 'vessel_formation.observers'
+#: the distribution that provides the built-ins
+PACKAGE_DISTRIBUTION = 'vessel_formation'
+#: the built-ins' entry points: name -> object reference (setup.py registers exactly these)
+BUILTIN_ENTRY_POINTS: dict[str, str] = {
+    'nonlinear_sign': 'vessel_formation.observers:NONLINEAR_SIGN_PLUGIN',
+    'tsmo_sign': 'vessel_formation.observers:TSMO_SIGN_PLUGIN',
+    'nonlinear': 'vessel_formation.observers:NONLINEAR_PLUGIN',
+    'tsmo': 'vessel_formation.observers:TSMO_PLUGIN',
+    'ecdo': 'vessel_formation.observers:ECDO_PLUGIN',
+    'ftdo': 'vessel_formation.observers:FTDO_PLUGIN',
+}
+
+
+# ------------------------------------------------------------------------------- registry
+
+@dataclass
+class RegisteredObserver:
+    """One registered name: where it comes from and (once loaded) its plugin object."""
+
+    name: str
+    value: str                          # the entry point's object reference, module:attr
+    distribution: str                   # the distribution (package) that declares it
+    loader: Callable[[], Any] | None = None
+    plugin: ObserverPlugin | None = None
+    duplicates: tuple[str, ...] = ()    # other distributions declaring the same name
+
+    @property
+    def builtin(self) -> bool:
+        return (_normalized(self.distribution) == _normalized(PACKAGE_DISTRIBUTION)
+                and BUILTIN_ENTRY_POINTS.get(self.name) == self.value)
+
+    @property
+    def who(self) -> str:
+        """``observer plugin 'x' (module:attr) from distribution 'y'``."""
+        return f'observer plugin {self.name!r} ({self.value}) from distribution ' \
+               f'{self.distribution!r}'
+
+    @property
+    def blame(self) -> str:
+        """`` (observer plugin X from distribution Y)`` for messages about plugins."""
+        if self.builtin:
+            return ''
+        return f' ({self.who})'
+
+    @property
+    def gains_class(self) -> type:
+        return self.load().gains_class
+
+    def load(self) -> ObserverPlugin:
+        """Import the plugin (once) and check its shape; :class:`ConfigError` on failure."""
+        if self.plugin is not None:
+            return self.plugin
+        where = self.who
+        try:
+            obj = self.loader() if self.loader is not None else _import_ref(self.value)
+        except Exception as err:
+            raise ConfigError('observer', f'{where} failed to import: '
+                              f'{type(err).__name__}: {err}', value=self.name) from err
+        if not isinstance(obj, ObserverPlugin):
+            raise ConfigError('observer', f'{where} is a {type(obj).__name__}, not a '
+                              'vessel_formation.observers.ObserverPlugin', value=self.name)
+        try:
+            gain_info(obj.gains_class)
+            obj.gains_class()                 # the defaults must validate
+            ranges = obj.tune_ranges()
+        except Exception as err:
+            raise ConfigError('observer', f'{where}: its gains class is unusable: '
+                              f'{type(err).__name__}: {err}', value=self.name) from err
+        names = {f.name for f in fields(obj.gains_class)}
+        for k, (lo, hi) in ranges.items():
+            if k not in names or not (0.0 < lo < hi and math.isfinite(hi)):
+                raise ConfigError('observer', f'{where}: tune range of {k!r} must name a gain '
+                                  'and satisfy 0 < low < high', value=(k, lo, hi))
+        self.plugin = obj
+        return obj
+
+
+def _normalized(distribution: str) -> str:
+    """PEP 503 form of a distribution name (``vessel_formation`` == ``vessel-formation``)."""
+    return re.sub(r'[-_.]+', '-', distribution).lower()
+
+
+def _import_ref(ref: str) -> Any:
+    module, _, attr = ref.partition(':')
+    obj = importlib.import_module(module.strip())
+    for part in attr.strip().split('.') if attr.strip() else ():
+        obj = getattr(obj, part)
+    return obj
+
+
+class ObserverRegistry:
+    """Every observer name registered under :data:`ENTRY_POINT_GROUP` (loaded lazily: a
+    broken plugin only fails where its name is used)."""
+
+    def __init__(self, entries: Mapping[str, RegisteredObserver]) -> None:
+        self.entries = dict(entries)
+
+    @classmethod
+    def discover(cls) -> ObserverRegistry:
+        """Read the entry points of every installed distribution (no plugin is imported).
+
+        When the package itself is not installed (a bare source tree on ``sys.path``, no
+        metadata), its built-ins are registered from :data:`BUILTIN_ENTRY_POINTS`, the table
+        setup.py declares.
+        """
+        found: dict[str, list[RegisteredObserver]] = {}
+        own = False
+        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+            dist = ep.dist.name if getattr(ep, 'dist', None) is not None else '(unknown)'
+            own = own or _normalized(dist) == _normalized(PACKAGE_DISTRIBUTION)
+            regs = found.setdefault(ep.name, [])
+            if any(_normalized(r.distribution) == _normalized(dist) and r.value == ep.value
+                   for r in regs):
+                continue                    # one distribution seen twice on sys.path
+            regs.append(RegisteredObserver(ep.name, ep.value, dist, loader=ep.load))
+        if not own:
+            for name, ref in BUILTIN_ENTRY_POINTS.items():
+                found.setdefault(name, []).insert(
+                    0, RegisteredObserver(name, ref, PACKAGE_DISTRIBUTION))
+        entries = {}
+        for name, regs in found.items():
+            first = regs[0]
+            first.duplicates = tuple(f'{r.distribution} ({r.value})' for r in regs[1:])
+            entries[name] = first
+        return cls(entries)
+
+    def names(self) -> tuple[str, ...]:
+        """Built-ins first (in :class:`ObserverMethod` order), then plugins by name."""
+        builtin = [m.value for m in ObserverMethod if m.value in self.entries]
+        return tuple(builtin + sorted(n for n in self.entries if n not in builtin))
+
+    def get(self, name: Any, field: str = 'observer') -> RegisteredObserver:
+        """The loaded registration of ``name``; :class:`ConfigError` if unknown, registered
+        twice or broken."""
+        entry = self.entries.get(name) if isinstance(name, str) else None
+        if entry is None:
+            raise ConfigError(field, f'unknown observer; expected one of {list(self.names())}',
+                              value=name)
+        if entry.duplicates:
+            raise ConfigError(field, f'observer name {entry.name!r} is registered twice in '
+                              f'entry point group {ENTRY_POINT_GROUP!r}: by distribution '
+                              f'{entry.distribution!r} ({entry.value}) and by '
+                              f'{", ".join(entry.duplicates)}; uninstall one', value=name)
+        entry.load()
+        return entry
+
+
+_REGISTRY: ObserverRegistry | None = None
+
+
+def registry(*, refresh: bool = False) -> ObserverRegistry:
+    """The process's observer registry (discovered on first use; ``refresh`` re-reads the
+    installed entry points, e.g. after installing a plugin)."""
+    global _REGISTRY
+    if _REGISTRY is None or refresh:
+        _REGISTRY = ObserverRegistry.discover()
+    return _REGISTRY
+
+
+def observer_names() -> tuple[str, ...]:
+    """Every registered observer name (built-ins first)."""
+    return registry().names()
+
+
+def observer_plugin(method: Any, field: str = 'observer') -> ObserverPlugin:
+    """The loaded plugin object of ``method``."""
+    return registry().get(_name(method), field).load()
+
+
+class CheckedObserver:
+    """A plugin observer with its outputs checked: a non-finite or misshapen estimate, or an
+    exception, becomes an :class:`ObserverFailure` naming the plugin and its distribution."""
+
+    def __init__(self, inner: Observer, entry: RegisteredObserver) -> None:
+        self.inner = inner
+        self.entry = entry
+        self.method = PluginMethod(entry.name)
+
+    @property
+    def gains(self) -> Any:
+        return self.inner.gains
+
+    @property
+    def estimate(self) -> np.ndarray:
+        return np.asarray(self.inner.estimate, dtype=float)
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def update(self, stamp_s: float, nu: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        try:
+            out = np.asarray(self.inner.update(stamp_s, nu, tau), dtype=float)
+        except ValueError:
+            raise                           # the protocol's rejection of a bad sample
+        except Exception as err:
+            raise ObserverFailure(f'{self.entry.who} raised at t = '
+                                  f'{stamp_s!r} s: {type(err).__name__}: {err}') from err
+        if out.shape != (3,) or not np.all(np.isfinite(out)):
+            raise ObserverFailure(f'{self.entry.who} returned a non-finite or '
+                                  f'misshapen estimate at t = {stamp_s!r} s: {out.tolist()}')
+        return out
+
+
+def make_observer(method: Any, model: Model, gains: Any = None, *,
+                  lag_compensation: bool = True) -> Any:
+    """Registry entry point: build the observer called ``method`` for ``model``.
+
+    ``gains``: a gains dataclass of that observer, a mapping (missing gains take the
+    defaults) or None (the defaults). Plugin observers come wrapped in
+    :class:`CheckedObserver`.
+    """
+    entry = registry().get(method.value if isinstance(method, ObserverMethod) else method,
+                           'observer.method')
+    plugin = entry.load()
     if gains is None or isinstance(gains, Mapping):
-        gains = gains_from_config(method, gains)
-    if not isinstance(gains, GAINS_CLASS[method]):
+        gains = gains_from_config(entry.name, gains)
+    if not isinstance(gains, plugin.gains_class):
         raise ConfigError('observer', f'gains of type {type(gains).__name__} do not fit '
-                          f'observer {method.value!r}')
-    if method is ObserverMethod.ECDO:
-        return EcdoObserver(model, gains, lag_compensation=lag_compensation)
-    if method is ObserverMethod.FTDO:
-        return FtdoObserver(model, gains, lag_compensation=lag_compensation)
-    smooth = method in (ObserverMethod.NONLINEAR, ObserverMethod.TSMO)
-    terminal = method in (ObserverMethod.TSMO_SIGN, ObserverMethod.TSMO)
-    return TsmoFamilyObserver(model, gains, smooth=smooth, terminal=terminal,
-                              lag_compensation=lag_compensation)
+                          f'observer {entry.name!r}{entry.blame}')
+    if entry.builtin:
+        return plugin.build(model, gains, lag_compensation=lag_compensation)
+    try:
+        obs = plugin.build(model, gains, lag_compensation=lag_compensation)
+    except ConfigError:
+        raise
+    except Exception as err:
+        raise ConfigError('observer', f'building failed: {type(err).__name__}: {err}'
+                          f'{entry.blame}', value=entry.name) from err
+    for attr in ('update', 'reset'):
+        if not callable(getattr(obs, attr, None)):
+            raise ConfigError('observer', f'the built observer has no {attr}() method'
+                              f'{entry.blame}', value=entry.name)
+    return CheckedObserver(obs, entry)
+
+
+# ----------------------------------------------------------------------------- gains files
+
+#: the top-level marker of a gains file (written by ``tune``, read by ``reestimate --gains``,
+#: the scenario's ``observers.tuned`` and the observer node's ``gains_file``)
+GAINS_FILE_KEY = 'vessel_formation_gains'
+GAINS_FILE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class GainsFile:
+    """Per-vessel gains of one observer (see docs/tuning.md for the format)."""
+
+    method: Method
+    vessels: Mapping[str, Any]          # vessel -> gains dataclass
+    source: str | None = None
+
+    def to_config(self, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        return {GAINS_FILE_KEY: GAINS_FILE_VERSION, 'observer': self.method.value,
+                'vessels': {v: gains_to_config(g) for v, g in self.vessels.items()},
+                **dict(extra or {})}
+
+
+def gains_file_from_config(cfg: Any, *, source: str | None = None) -> GainsFile:
+    """Validate a parsed gains file; errors name ``source`` and the field."""
+    try:
+        cfg = as_mapping(cfg, '(top level)')
+        if cfg.get(GAINS_FILE_KEY) != GAINS_FILE_VERSION:
+            raise ConfigError(GAINS_FILE_KEY, f'missing or unknown version: not a gains file '
+                              f'(expected {GAINS_FILE_KEY}: {GAINS_FILE_VERSION}, as `tune` '
+                              'writes)', value=cfg.get(GAINS_FILE_KEY))
+        method = parse_method(cfg.get('observer'), 'observer')
+        vessels = as_mapping(cfg.get('vessels'), 'vessels')
+        if not vessels:
+            raise ConfigError('vessels', 'must name at least one vessel', value={})
+        gains = {str(v): gains_from_config(method, g, f'vessels.{v}')
+                 for v, g in vessels.items()}
+    except ConfigError as err:
+        raise err.with_source(source) if source else err
+    return GainsFile(method, gains, source)
+
+
+def read_gains_file(path: Any, *, field: str = '--gains') -> GainsFile:
+    """Read and validate a gains file (YAML, safe loader)."""
+    from vessel_formation.validate import read_yaml_file
+
+    cfg = read_yaml_file(path, field=field, what='gains file')
+    return gains_file_from_config(cfg, source=str(path))
 
 
 def tsmo_settling_bound(M: np.ndarray, gains: TsmoGains, Pi0: np.ndarray) -> float:

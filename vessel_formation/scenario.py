@@ -25,8 +25,9 @@ from vessel_formation.errors import ConfigError
 from vessel_formation.faults import Faults, faults_from_config
 from vessel_formation.graph import CommGraph, graph_from_config
 from vessel_formation.models import VesselModel, model_from_config, model_to_config
-from vessel_formation.observers import (OBSERVER_NAMES, ObserverMethod, TsmoGains,
-                                        gains_from_config, gains_to_config, parse_method)
+from vessel_formation.observers import (GainsFile, Method, ObserverMethod, TsmoGains,
+                                        gains_from_config, gains_to_config, parse_method,
+                                        read_gains_file)
 from vessel_formation.validate import (as_bool, as_float, as_int, as_mapping, as_str,
                                        as_vector, check_keys, load_yaml_text, read_text_file)
 
@@ -44,8 +45,8 @@ class VesselSpec:
     offset: np.ndarray          # desired slot [m, m, 0] from the formation centre (world frame)
     disturbance: Disturbance
     disturbance_bound: float    # pi_i of Assumption 1 [N] (given, or sampled sup ||tau_d||)
-    observer: ObserverMethod
-    gains: Any                  # TsmoGains | EcdoGains | FtdoGains
+    observer: Method            # a built-in ObserverMethod or a plugin's name
+    gains: Any                  # TsmoGains | EcdoGains | FtdoGains | a plugin's gains
     bound_given: bool = True    # False: disturbance_bound was sampled over the run's duration
 
 
@@ -65,8 +66,8 @@ class Scenario:
     controller: PidGains
     graph: CommGraph
     vessels: Mapping[str, VesselSpec]
-    observer_gains: Mapping[ObserverMethod, Any]
-    default_observer: ObserverMethod
+    observer_gains: Mapping[Method, Any]      # an ObserverGains: defaults for unlisted names
+    default_observer: Method
     faults: Faults = field(default_factory=Faults)
     warnings: tuple[str, ...] = field(default=())
 
@@ -182,18 +183,42 @@ def _ke2_warnings(vessels: Mapping[str, VesselSpec]) -> list[str]:
     return out
 
 
-def _observer_section(cfg: Any) -> tuple[ObserverMethod, dict[ObserverMethod, Any]]:
-    cfg = as_mapping(cfg, 'observers')
-    check_keys(cfg, 'observers', optional=('default', *OBSERVER_NAMES))
-    default = parse_method(cfg.get('default', 'tsmo'), 'observers.default')
-    gains = {m: gains_from_config(m, cfg.get(m.value), f'observers.{m.value}')
-             for m in ObserverMethod}
-    return default, gains
+class ObserverGains(dict):
+    """Gains per observer name; a registered name that is not listed gives its defaults
+    (without being added, so the scenario written back lists what it listed)."""
+
+    def __missing__(self, method: Any) -> Any:
+        m = parse_method(method, 'observers')
+        if m is not method and dict.__contains__(self, m):    # 'tsmo' -> ObserverMethod.TSMO
+            return dict.__getitem__(self, m)
+        return gains_from_config(m, None, f'observers.{m.value}')
+
+
+def _observer_section(cfg: Any, source: str | None
+                      ) -> tuple[Method, ObserverGains, GainsFile | None]:
+    """``observers``: ``default`` (a name), gains per observer name (the built-ins always,
+    plugins when listed) and ``tuned`` (a gains file written by ``tune``, relative to the
+    scenario file)."""
+    cfg = dict(as_mapping(cfg, 'observers'))
+    default = parse_method(cfg.pop('default', 'tsmo'), 'observers.default')
+    tuned = None
+    if 'tuned' in cfg:
+        path = Path(as_str(cfg.pop('tuned'), 'observers.tuned')).expanduser()
+        if not path.is_absolute() and source:
+            path = Path(source).parent / path
+        tuned = read_gains_file(path, field='observers.tuned')
+    gains = ObserverGains()
+    for m in ObserverMethod:
+        gains[m] = gains_from_config(m, cfg.pop(m.value, None), f'observers.{m.value}')
+    for name, value in cfg.items():     # plugin observers (an unknown name lists the valid)
+        m = parse_method(name, f'observers.{name}')
+        gains[m] = gains_from_config(m, value, f'observers.{name}')
+    return default, gains, tuned
 
 
 def _vessel(name: str, cfg: Any, *, duration_s: float, source: str | None,
-            default_observer: ObserverMethod,
-            observer_gains: Mapping[ObserverMethod, Any]) -> VesselSpec:
+            default_observer: Method, observer_gains: Mapping[Method, Any],
+            tuned: GainsFile | None = None) -> VesselSpec:
     where = f'vessels.{name}'
     if not name or name[0].isdigit() or not set(name) <= NAME_CHARS:
         raise ConfigError(where, 'vessel names must be ROS name tokens ([A-Za-z][A-Za-z0-9_]*)',
@@ -215,16 +240,23 @@ def _vessel(name: str, cfg: Any, *, duration_s: float, source: str | None,
                          min_value=0.0)
     else:
         bound = sup_norm(disturbance, duration_s)
-    obs = cfg.get('observer', default_observer.value)
+    # the tuned gains (observers.tuned) replace the section's gains of that observer here
+    mine = tuned.vessels.get(name) if tuned is not None else None
+    obs = cfg.get('observer', tuned.method.value if mine is not None and tuned is not None
+                  else default_observer.value)
+
+    def base_gains(m: Method) -> Any:
+        return mine if mine is not None and tuned is not None and m == tuned.method \
+            else observer_gains[m]
     if isinstance(obs, str):
         method = parse_method(obs, f'{where}.observer')
-        gains = observer_gains[method]
+        gains = base_gains(method)
     else:
         obs = dict(as_mapping(obs, f'{where}.observer'))
         if 'method' not in obs:
             raise ConfigError(f'{where}.observer.method', 'missing required field')
         method = parse_method(obs.pop('method'), f'{where}.observer.method')
-        merged = {**gains_to_config(observer_gains[method]), **obs}
+        merged = {**gains_to_config(base_gains(method)), **obs}
         gains = gains_from_config(method, merged, f'{where}.observer')
     return VesselSpec(name=name, model=model, eta0=eta0, nu0=nu0,
                       offset=np.array([off[0], off[1], 0.0]), disturbance=disturbance,
@@ -252,12 +284,18 @@ def _scenario_from_config(cfg: Any, source: str | None) -> Scenario:
     duration_s = _duration(run['duration_s'], 'scenario.duration_s')
     metrics = as_mapping(run.get('metrics', {}), 'scenario.metrics')
     check_keys(metrics, 'scenario.metrics', optional=('tol_n', 'ss_start_s'))
-    default_obs, observer_gains = _observer_section(cfg.get('observers', {}))
+    default_obs, observer_gains, tuned = _observer_section(cfg.get('observers', {}), source)
     vessels_cfg = as_mapping(cfg['vessels'], 'vessels')
     if not vessels_cfg:
         raise ConfigError('vessels', 'must name at least one vessel', value={})
+    if tuned is not None:
+        unknown = sorted(set(tuned.vessels) - {str(v) for v in vessels_cfg})
+        if unknown:
+            raise ConfigError('observers.tuned', f'{tuned.source}: names vessels the scenario '
+                              f'does not have: {", ".join(unknown)}', value=unknown)
     vessels = {str(name): _vessel(str(name), v, duration_s=duration_s, source=source,
-                                  default_observer=default_obs, observer_gains=observer_gains)
+                                  default_observer=default_obs, observer_gains=observer_gains,
+                                  tuned=tuned)
                for name, v in vessels_cfg.items()}
     scenario = Scenario(
         name=as_str(run['name'], 'scenario.name'),

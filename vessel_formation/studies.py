@@ -36,7 +36,7 @@ from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import stamp_to_s
 from vessel_formation.metrics import estimation_metrics, rms
 from vessel_formation.observers import (ObserverMethod, TsmoGains, gains_to_config,
-                                        make_observer, tsmo_settling_bound)
+                                        make_observer, parse_method, tsmo_settling_bound)
 from vessel_formation.reestimation import interval_means, reestimate_track
 from vessel_formation.scenario import Scenario
 
@@ -251,7 +251,7 @@ def gain_search(run: RunBag, scenario: Scenario, method: str,
     """
     ss = scenario.ss_start_s
     dist = {v: disturbance_rms_ss(t, ss) for v, t in run.tracks.items()}
-    defaults = gains_to_config(scenario.observer_gains[ObserverMethod(method)])
+    defaults = gains_to_config(scenario.observer_gains[parse_method(method)])
     candidates = []
     for params in grid:
         gains = {**defaults, **params}

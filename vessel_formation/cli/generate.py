@@ -19,7 +19,6 @@ from vessel_formation.generators import (OPTION_FLAGS, DisturbanceKind, Generato
                                          Topology, Weights, edge_count, generate_config,
                                          generate_yaml)
 from vessel_formation.models import PRESETS
-from vessel_formation.observers import OBSERVER_NAMES
 
 DEFAULTS = GeneratorSpec(n=1)
 
@@ -75,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--disturbance', choices=[d.value for d in DisturbanceKind],
                    default=DEFAULTS.disturbance,
                    help='per-vessel disturbance family (seeded; body frame)')
-    p.add_argument('--observer', choices=OBSERVER_NAMES, default=DEFAULTS.observer,
+    p.add_argument('--observer', metavar='NAME', default=DEFAULTS.observer,
                    help='observer of every vessel')
     p.add_argument('--duration', type=float, default=DEFAULTS.duration_s, metavar='S',
                    help='simulated time [s]')

@@ -22,7 +22,6 @@ from vessel_formation.cli.report import (check_recorded_settings, check_values,
                                          print_report)
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.models import PRESETS
-from vessel_formation.observers import OBSERVER_NAMES
 from vessel_formation.reestimation import (first_nonfinite, model_from_arg, plan_reestimation,
                                            reestimate_run)
 
@@ -49,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
                'input (nothing is written).')
     p.add_argument('bag', help='input rosbag2 bag directory (never modified)')
     p.add_argument('--out', required=True, help='output bag directory (must not exist)')
-    p.add_argument('--observer', choices=OBSERVER_NAMES,
+    p.add_argument('--observer', metavar='NAME',
                    help='observer for every vessel (default: the one the bag records)')
     p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE',
                    help='observer gain override, repeatable (e.g. --param ke2=50)')

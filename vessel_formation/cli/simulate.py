@@ -7,7 +7,6 @@ from collections.abc import Sequence
 
 from vessel_formation.bag import write_run_bag
 from vessel_formation.cli.common import Progress, parse_params, run_main
-from vessel_formation.observers import OBSERVER_NAMES
 from vessel_formation.scenario import load_scenario
 from vessel_formation.simulation import run_scenario
 
@@ -22,7 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, help='output bag directory (must not exist)')
     p.add_argument('--duration', type=float, metavar='S', help='simulated time [s]')
     p.add_argument('--rate', type=float, metavar='HZ', help='sample rate of every node [Hz]')
-    p.add_argument('--observer', choices=OBSERVER_NAMES,
+    p.add_argument('--observer', metavar='NAME',
                    help='observer for every vessel (default: as the scenario says)')
     p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE',
                    help='observer gain override, repeatable (e.g. --param ke2=50)')

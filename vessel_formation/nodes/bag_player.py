@@ -342,15 +342,14 @@ def plan_replay(bag: Path, scenario_out: Path, *, observer: str | None,
 
 def _plan_main(argv: list[str]) -> int:
     from vessel_formation.cli.common import parse_params
-    from vessel_formation.observers import OBSERVER_NAMES
-
+    
     p = argparse.ArgumentParser(prog='ros2 run vessel_formation bag_player --plan-replay',
                                 description='Plan a replay of BAG through live observer '
                                             'nodes (scripts/replay_reestimate.sh).')
     p.add_argument('--plan-replay', dest='bag', type=Path, required=True, metavar='BAG')
     p.add_argument('--scenario-out', type=Path, required=True,
                    help='scenario file to write for the replay nodes')
-    p.add_argument('--observer', choices=OBSERVER_NAMES)
+    p.add_argument('--observer', metavar='NAME')
     p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE')
     p.add_argument('--no-lag-compensation', dest='lag_compensation', action='store_false',
                    default=None)
