@@ -34,8 +34,8 @@ from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import stamp_to_s
 from vessel_formation.metrics import DEFAULT_SS_START_S, DEFAULT_TOL_N
 from vessel_formation.models import PRESETS, VesselModel, model_from_config, model_to_config
-from vessel_formation.observers import (ObserverMethod, gains_from_config, gains_to_config,
-                                        make_observer, parse_method)
+from vessel_formation.observers import (GainsFile, ObserverMethod, gains_from_config,
+                                        gains_to_config, make_observer, parse_method)
 from vessel_formation.scenario import Scenario, scenario_from_config
 
 __all__ = ['REESTIMATE_KEY', 'ReestimationPlan', 'VesselPlan', 'first_nonfinite',
@@ -200,14 +200,17 @@ def _minimal_observer(desc: Mapping[str, Any], vessel: str) -> tuple[str | None,
 def plan_reestimation(run: RunBag, *, method: str | None = None,
                       params: Mapping[str, Any] | None = None,
                       models: Mapping[str, VesselModel] | None = None,
-                      lag_compensation: bool | None = None) -> ReestimationPlan:
+                      lag_compensation: bool | None = None,
+                      gains_file: GainsFile | None = None) -> ReestimationPlan:
     """Decide model, observer and gains of every vessel of ``run``.
 
     Models: ``models[vessel]`` if given, else the scenario recorded in the bag; a vessel with
     neither is a :class:`ConfigError` naming it. Observer: ``method`` for every vessel, else
     the one the bag records. Gains: the vessel's recorded gains when the method is the one it
     was recorded with, else the recorded scenario's gains of that method, else the
-    defaults (the paper's); ``params`` override them (``--param``). Lag compensation: the
+    defaults (the paper's); ``gains_file`` (``--gains``, e.g. from ``tune``) gives its
+    observer and each vessel's gains instead (every vessel must be in it); ``params``
+    override them (``--param``). Lag compensation: the
     given value, else the recorded setting, else on.
     """
     models = dict(models or {})
@@ -227,6 +230,16 @@ def plan_reestimation(run: RunBag, *, method: str | None = None,
         else:
             lag_compensation = True
     wanted = parse_method(method, '--observer') if method else None
+    if gains_file is not None:
+        if wanted is not None and wanted != gains_file.method:
+            raise ConfigError('--observer', f'differs from the observer of --gains '
+                              f'{gains_file.source} ({gains_file.method.value})', value=method)
+        wanted = gains_file.method
+        missing = [v for v in run.tracks if v not in gains_file.vessels]
+        if missing:
+            raise ConfigError('--gains', f'{gains_file.source}: has no gains for vessel(s) '
+                              f'{", ".join(missing)} of the bag (it has '
+                              f'{", ".join(gains_file.vessels)})')
     plans: dict[str, VesselPlan] = {}
     for vessel in run.tracks:
         spec = scenario.vessels.get(vessel) if scenario is not None else None
@@ -253,7 +266,9 @@ def plan_reestimation(run: RunBag, *, method: str | None = None,
         if m is None:
             raise ConfigError('--observer', f'required: the bag records no observer for '
                               f'vessel {vessel}')
-        if m == rec_method and rec_gains is not None:
+        if gains_file is not None:
+            base = gains_to_config(gains_file.vessels[vessel])
+        elif m == rec_method and rec_gains is not None:
             base = gains_to_config(rec_gains)
         elif scenario is not None:
             base = gains_to_config(scenario.observer_gains[m])

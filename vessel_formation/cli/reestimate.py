@@ -22,6 +22,7 @@ from vessel_formation.cli.report import (check_recorded_settings, check_values,
                                          print_report)
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.models import PRESETS
+from vessel_formation.observers import read_gains_file
 from vessel_formation.reestimation import (first_nonfinite, model_from_arg, plan_reestimation,
                                            reestimate_run)
 
@@ -49,7 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('bag', help='input rosbag2 bag directory (never modified)')
     p.add_argument('--out', required=True, help='output bag directory (must not exist)')
     p.add_argument('--observer', metavar='NAME',
-                   help='observer for every vessel (default: the one the bag records)')
+                   help='observer for every vessel: a built-in (tsmo, ftdo, ...) or an installed '
+                        'plugin (default: the one the bag records)')
+    p.add_argument('--gains', type=Path, metavar='GAINS.yaml',
+                   help='a gains file (written by `tune`): its observer and each vessel\'s '
+                        'gains (--param still overrides)')
     p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE',
                    help='observer gain override, repeatable (e.g. --param ke2=50)')
     p.add_argument('--model', action='append', default=[], metavar='VESSEL=PRESET|FILE',
@@ -157,6 +162,7 @@ def _main(argv: list[str]) -> int:
         raise ConfigError('--jobs', 'must be an integer >= 1', value=args.jobs)
     topics = parse_topics(args.topic)
     models = parse_models(args.model)
+    gains_file = read_gains_file(args.gains) if args.gains is not None else None
     src, out = Path(args.bag), Path(args.out)
     if not src.exists():
         raise BagError(f'{src}: no such bag directory')
@@ -165,7 +171,7 @@ def _main(argv: list[str]) -> int:
     _check_inputs(run, topics)
     check_values(run)              # absurd values would overflow the observer's model terms
     plan = plan_reestimation(run, method=args.observer, params=params, models=models,
-                             lag_compensation=args.lag_compensation)
+                             lag_compensation=args.lag_compensation, gains_file=gains_file)
     for warning in plan.warnings:
         print(f'warning: {warning}', file=sys.stderr)
     methods = sorted({p.method.value for p in plan.vessels.values()})

@@ -22,7 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--duration', type=float, metavar='S', help='simulated time [s]')
     p.add_argument('--rate', type=float, metavar='HZ', help='sample rate of every node [Hz]')
     p.add_argument('--observer', metavar='NAME',
-                   help='observer for every vessel (default: as the scenario says)')
+                   help='observer for every vessel: a built-in (tsmo, ftdo, ...) or an installed '
+                        'plugin (default: as the scenario says)')
     p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE',
                    help='observer gain override, repeatable (e.g. --param ke2=50)')
     ff = p.add_mutually_exclusive_group()
