@@ -36,7 +36,8 @@ from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import stamp_to_s
 from vessel_formation.metrics import estimation_metrics, rms
 from vessel_formation.observers import (ObserverMethod, TsmoGains, gains_to_config,
-                                        make_observer, parse_method, tsmo_settling_bound)
+                                        make_observer, observer_plugin, parse_method,
+                                        tsmo_settling_bound)
 from vessel_formation.reestimation import interval_means, reestimate_track
 from vessel_formation.scenario import Scenario
 
@@ -239,6 +240,16 @@ def noise_result(variants: Sequence[Variant], reports: Sequence[Mapping[str, Any
 
 
 # ---------------------------------------------------------------------------- noise search
+
+def gain_grid(method: str) -> list[dict[str, float]]:
+    """The noise search's grid of ``method``: :data:`GAIN_GRID`, else (plugins) a log-space
+    grid of about 15 points over the gains its registration marks tunable."""
+    if method in GAIN_GRID:
+        return GAIN_GRID[method]
+    from vessel_formation.tuning import coarse_grid
+    ranges = observer_plugin(method).tune_ranges()
+    return coarse_grid(ranges, 30)[0] if ranges else [{}]
+
 
 def gain_search(run: RunBag, scenario: Scenario, method: str,
                 grid: Sequence[Mapping[str, Any]]) -> dict[str, Any]:

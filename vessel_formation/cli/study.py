@@ -25,6 +25,7 @@ from vessel_formation.cli.paper_table import default_scenario
 from vessel_formation.cli.runs import (DEFAULT_DOMAIN_BASE, RUNNER_NAMES, Runner,
                                        run_variants, sigterm_as_interrupt)
 from vessel_formation.errors import ConfigError
+from vessel_formation.observers import parse_method
 from vessel_formation.scenario import Scenario, load_scenario
 
 RESULT_FILE = 'result.json'
@@ -38,6 +39,9 @@ class _Ctx:
         self.base = base
         self.out: Path = args.out
         self.runner = Runner(args.runner)
+        self.observers: tuple[str, ...] = tuple(
+            parse_method(m.strip(), '--observers').value
+            for m in args.observers.split(',') if m.strip()) if args.observers else st.OBSERVERS
         (self.out / 'figures').mkdir(parents=True, exist_ok=True)
 
     def run(self, label: str, variants: list[st.Variant]) -> list[dict[str, Any]]:
@@ -59,7 +63,7 @@ def _meta(ctx: _Ctx, scenario: Scenario) -> dict[str, Any]:
 
 def study_feedforward(ctx: _Ctx) -> dict[str, Any]:
     base = ctx.base_for('feedforward')
-    variants = st.feedforward_variants(base, ctx.out / 'feedforward')
+    variants = st.feedforward_variants(base, ctx.out / 'feedforward', ctx.observers)
     reports = ctx.run('feedforward', variants)
     runs = [read_run_bag(v.bag) for v in variants]
     result = {**_meta(ctx, base), **st.feedforward_result(variants, reports, runs)}
@@ -72,7 +76,8 @@ def study_feedforward(ctx: _Ctx) -> dict[str, Any]:
 
 def study_sample_rate(ctx: _Ctx) -> dict[str, Any]:
     base = ctx.base_for('sample_rate')
-    variants = st.sample_rate_variants(base, ctx.out / 'sample_rate')
+    variants = st.sample_rate_variants(base, ctx.out / 'sample_rate',
+                                       observers=ctx.observers)
     reports = ctx.run('sample_rate', variants)
     result = {**_meta(ctx, base), 'rates_hz': list(st.RATES_HZ),
               **st.sample_rate_result(variants, reports)}
@@ -84,18 +89,19 @@ def study_sample_rate(ctx: _Ctx) -> dict[str, Any]:
 def study_noise(ctx: _Ctx) -> dict[str, Any]:
     base = ctx.base_for('noise')
     out = ctx.out / 'noise'
-    variants = st.noise_variants(base, out)
+    variants = st.noise_variants(base, out, observers=ctx.observers)
     reports = ctx.run('noise', variants)
     runs = [read_run_bag(v.bag) for v in variants]
     result = {**_meta(ctx, base), 'levels': list(st.NOISE_LEVELS),
-              'realistic_sigma': st.REALISTIC_NOISE, 'grid': st.GAIN_GRID,
+              'realistic_sigma': st.REALISTIC_NOISE,
+              'grid': {m: st.gain_grid(m) for m in ctx.observers},
               **st.noise_result(variants, reports, runs)}
     searches = []
     for sigma in st.SEARCH_NOISE_LEVELS:
         for v, run in zip(variants, runs):
             if v.fields['sigma'] == sigma:
                 m = v.fields['observer']
-                found = st.gain_search(run, v.scenario, m, st.GAIN_GRID[m])
+                found = st.gain_search(run, v.scenario, m, st.gain_grid(m))
                 searches.append({'sigma': sigma, 'bag': str(v.bag), **found})
     result['search'] = searches
     best = {s['method']: s['best']['gains'] for s in searches
@@ -233,6 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='graph runner: ROS_DOMAIN_ID of the first concurrent run (default '
                         '%(default)s; run j uses base + j)')
     p.add_argument('--force', action='store_true', help='replace existing bags in --out')
+    p.add_argument('--observers', metavar='A,B,...',
+                   help='observers of the feedforward, sample_rate and noise studies (built-ins '
+                        'or installed plugins; default: ' + ','.join(st.OBSERVERS) + ')')
     p.add_argument('--json', action='store_true', help='print the results as one JSON object')
     p.add_argument('--quiet', action='store_true', help='no progress on stderr')
     return p
