@@ -117,6 +117,25 @@ def test_plugin_through_simulate_graph_and_reestimate(plugin_env: dict[str, str]
     np.testing.assert_array_equal(read_run_bag(re3).tracks['vessel_1'].tau_hat,
                                   run.tracks['vessel_1'].tau_hat)
 
+    # tune searches the plugin's declared gain (omega), and reestimate --gains takes the file
+    gains = tmp_path / 'gains.yaml'
+    proc = _tool('tune', [str(sim), '--observer', 'luenberger', '--budget', '4', '--warmup', '2',
+                          '--blocks', '2', '--out', str(gains), '--json'], plugin_env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    chosen = yaml.safe_load(gains.read_text())
+    assert chosen['observer'] == 'luenberger'
+    omega = chosen['vessels']['vessel_1']['omega']
+    assert 0.05 <= omega <= 200.0
+    tuned = tmp_path / 'tuned'
+    proc = _tool('reestimate', [str(sim), '--gains', str(gains), '--out', str(tuned),
+                                '--quiet'], plugin_env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    t1 = read_run_bag(tuned).tracks['vessel_1']
+    model = preset('cybership2')
+    np.testing.assert_allclose(t1.tau_hat, luenberger_direct(model.M, model.n, t1.stamp_ns,
+                                                             t1.nu, t1.tau, omega),
+                               rtol=1e-9, atol=1e-9)
+
     # the node graph, every node its own `ros2 run` process, gives the same numbers
     graph, short = tmp_path / 'graph', tmp_path / 'short'
     env = dict(plugin_env, ROS_DOMAIN_ID=str(ros_domain))
