@@ -27,6 +27,7 @@ from vessel_formation.cli.runs import (DEFAULT_DOMAIN_BASE, RUNNER_NAMES, Runner
                                        run_variants, sigterm_as_interrupt)
 from vessel_formation.errors import ConfigError
 from vessel_formation.metrics import rms_over
+from vessel_formation.observers import parse_method
 from vessel_formation.scenario import load_scenario
 
 #: Table I estimators in the paper's column order, with the paper's labels
@@ -93,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='graph runner: ROS_DOMAIN_ID of the first concurrent run; run j '
                         'uses base + j (default %(default)s)')
     p.add_argument('--force', action='store_true', help='replace existing bags in --out')
+    p.add_argument('--extra-observers', metavar='A,B,...',
+                   help='more Table I columns: observers beside the paper\'s four (built-ins '
+                        'or installed plugins, e.g. luenberger; no paper values)')
     p.add_argument('--json', action='store_true', help='print the result object as JSON')
     return p
 
@@ -106,19 +110,22 @@ def _fmt_e(x: float | None) -> str:
 
 
 def _table1(results: dict[str, dict[str, Any]], vessels: list[str],
-            ss_start_s: float) -> list[str]:
-    head = f"| quantity | {' | '.join(label for _, label in ESTIMATORS)} |"
-    lines = [head, '|' + '---|' * (len(ESTIMATORS) + 1)]
+            ss_start_s: float, estimators: Sequence[tuple[str, str]] = ESTIMATORS
+            ) -> list[str]:
+    head = f"| quantity | {' | '.join(label for _, label in estimators)} |"
+    lines = [head, '|' + '---|' * (len(estimators) + 1)]
 
     def row(label: str, cell: Any) -> None:
-        lines.append(f"| {label} | {' | '.join(cell(m) for m, _ in ESTIMATORS)} |")
+        lines.append(f"| {label} | {' | '.join(cell(m) for m, _ in estimators)} |")
 
-    row('paper: avg estimation time ‖t_s‖_RMS [s]', lambda m: f'{PAPER_TS_RMS[m]:g}')
+    row('paper: avg estimation time ‖t_s‖_RMS [s]',
+        lambda m: f'{PAPER_TS_RMS[m]:g}' if m in PAPER_TS_RMS else '-')
     row('measured: ‖t_s‖_RMS, paper definition [s]',
         lambda m: _fmt_s(results[m]['ts_paper_rms']))
     row('measured: ‖t_s(1e-3 N)‖_RMS [s]', lambda m: _fmt_s(results[m]['ts_tol_rms']))
     for i, v in enumerate(vessels):
-        row(f'paper: ‖e{i + 1}‖_R', lambda m, i=i: f'{PAPER_E_R[m][i]:.2e}')
+        row(f'paper: ‖e{i + 1}‖_R',
+            lambda m, i=i: f'{PAPER_E_R[m][i]:.2e}' if m in PAPER_E_R else '-')
         row(f'measured: ‖e‖_R {v}, whole run [N]',
             lambda m, v=v: f"{results[m]['vessels'][v]['rms_all']:.2e}")
         row(f'measured: ‖e‖_R {v}, t >= {ss_start_s:g} s [N]',
@@ -166,9 +173,12 @@ def _main(argv: list[str]) -> int:
         raise ConfigError('--jobs', 'must be at least 1', value=args.jobs)
     table1_base = base.with_overrides(duration_s=args.duration)
     ivb_base = base.with_overrides(duration_s=args.ke2_duration or args.duration)
+    extra = [parse_method(m.strip(), '--extra-observers').value
+             for m in (args.extra_observers or '').split(',') if m.strip()]
+    estimators = [*ESTIMATORS, *((m, m) for m in extra if m not in dict(ESTIMATORS))]
     variants = [Variant(f'table1_{m}', table1_base.with_overrides(observer=m),
                         args.out / f'table1_{m}', {'kind': 'table1', 'observer': m})
-                for m, _ in ESTIMATORS]
+                for m, _ in estimators]
     variants += [Variant(f'ivb_{m}_{k:02d}',
                          ivb_base.with_overrides(observer=m, gains={'ke2': ke2}),
                          args.out / f'ivb_{m}_{k:02d}',
@@ -191,7 +201,7 @@ def _main(argv: list[str]) -> int:
             table1[info['observer']] = entry
         else:
             ivb_runs.append({'method': info['observer'], 'ke2': info['ke2'], **entry})
-    t1_lines = _table1(table1, vessels, base.ss_start_s)
+    t1_lines = _table1(table1, vessels, base.ss_start_s, estimators)
     ivb_lines, spread = _ivb(ivb_runs, vessels)
     result = {'scenario': str(scenario_path), 'rate_hz': base.rate_hz,
               'duration_s': table1_base.duration_s, 'ivb_duration_s': ivb_base.duration_s,
