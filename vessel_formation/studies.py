@@ -36,7 +36,8 @@ from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import stamp_to_s
 from vessel_formation.metrics import estimation_metrics, rms
 from vessel_formation.observers import (ObserverMethod, TsmoGains, gains_to_config,
-                                        make_observer, tsmo_settling_bound)
+                                        make_observer, observer_plugin, parse_method,
+                                        tsmo_settling_bound)
 from vessel_formation.reestimation import interval_means, reestimate_track
 from vessel_formation.scenario import Scenario
 
@@ -240,6 +241,16 @@ def noise_result(variants: Sequence[Variant], reports: Sequence[Mapping[str, Any
 
 # ---------------------------------------------------------------------------- noise search
 
+def gain_grid(method: str) -> list[dict[str, float]]:
+    """The noise search's grid of ``method``: :data:`GAIN_GRID`, else (plugins) a log-space
+    grid of about 15 points over the gains its registration marks tunable."""
+    if method in GAIN_GRID:
+        return GAIN_GRID[method]
+    from vessel_formation.tuning import coarse_grid
+    ranges = observer_plugin(method).tune_ranges()
+    return coarse_grid(ranges, 30)[0] if ranges else [{}]
+
+
 def gain_search(run: RunBag, scenario: Scenario, method: str,
                 grid: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Re-estimate the recorded (noisy) run offline with every gain set of ``grid``.
@@ -251,7 +262,7 @@ def gain_search(run: RunBag, scenario: Scenario, method: str,
     """
     ss = scenario.ss_start_s
     dist = {v: disturbance_rms_ss(t, ss) for v, t in run.tracks.items()}
-    defaults = gains_to_config(scenario.observer_gains[ObserverMethod(method)])
+    defaults = gains_to_config(scenario.observer_gains[parse_method(method)])
     candidates = []
     for params in grid:
         gains = {**defaults, **params}

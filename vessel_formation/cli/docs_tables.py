@@ -25,7 +25,7 @@ from typing import Any
 
 from vessel_formation import studies as st
 from vessel_formation.cli.common import run_main
-from vessel_formation.cli.paper_table import ivb_lines, table1_lines
+from vessel_formation.cli.paper_table import ESTIMATORS, ivb_lines, table1_lines
 from vessel_formation.errors import ConfigError
 
 def _part(*keys: str, needs: str | None = None) -> Callable[[dict[str, Any]],
@@ -108,8 +108,11 @@ def _vessels(r: dict[str, Any]) -> list[str]:
 def _table1(data: Path) -> list[str]:
     r = _load(data, 'paper_table1.json')
     ss_start_s = r.get('ss_start_s', _first_run(r)['formation']['ss_start_s'])
+    known = dict(ESTIMATORS)      # the paper's four, then any --extra-observers columns
+    estimators = [*ESTIMATORS, *((m, m) for m in r['table1'] if m not in known)]
     return [_source('paper_table1.json', r, f" {r['duration_s']:g} s runs at "
-                    f"{r['rate_hz']:g} Hz."), '', *table1_lines(r['table1'], _vessels(r), ss_start_s)]
+                    f"{r['rate_hz']:g} Hz."), '',
+            *table1_lines(r['table1'], _vessels(r), ss_start_s, estimators)]
 
 
 def _ivb(data: Path) -> list[str]:
