@@ -259,7 +259,7 @@ def test_metadata(run_bag: tuple[Path, dict[str, VesselTrack]]) -> None:
     assert meta['relative_file_paths'] == ['run.mcap']
     assert meta['custom_data']['vessel_formation.scenario'] == SCENARIO
     n = len(tracks['vessel_1'].stamp_ns)
-    assert meta['message_count'] == 1 + n * len(ROLES) * len(tracks)
+    assert meta['message_count'] == 1 + n * len(tracks['vessel_1'].roles()) * len(tracks)
     assert meta['starting_time']['nanoseconds_since_epoch'] == T0 + 7
     for entry in meta['topics_with_message_count']:
         tm = entry['topic_metadata']

@@ -71,7 +71,7 @@ def test_cybership2_skjetne_matches_published_model() -> None:
 
 
 def test_preset_registry_and_unknown_name() -> None:
-    assert set(PRESETS) == {'cybership2', 'cybership2_skjetne', 'paper_follower'}
+    assert set(PRESETS) == {'cybership2', 'cybership2_skjetne', 'paper_follower', 'otter'}
     for name, model in PRESETS.items():
         assert model.name == name
         assert preset(name) is model

@@ -21,6 +21,9 @@ storage ``mcap``, serialization ``cdr``, types from the ROS 2 Jazzy typestore. P
     true disturbance tau_d(t_k); absent in bags from real vessels.
 ``/<v>/disturbance_estimate`` (WrenchStamped, same axes)
     the observer's estimate stamped t_k.
+``/<v>/applied_wrench``, ``/<v>/disturbance_profile`` (WrenchStamped; runs at sea only, see
+    docs/sea_state.md) what the thrusters produced over [t_k, t_k+1), and the scenario's
+    synthetic disturbance profile (then ``disturbance_true`` is the lumped total).
 ``/vessel_formation/scenario`` (``std_msgs/msg/String``)
     one message at the bag's first stamp holding the effective scenario YAML. The same text is
     stored in ``metadata.yaml`` ``custom_data['vessel_formation.scenario']``.
@@ -107,7 +110,8 @@ __all__ = [
     'unfinished_storage', 'write_run_bag',
 ]
 
-ROLES = ('odom', 'control_wrench', 'disturbance_true', 'disturbance_estimate')
+ROLES = ('odom', 'control_wrench', 'disturbance_true', 'disturbance_estimate',
+         'applied_wrench', 'disturbance_profile')
 ODOMETRY = 'nav_msgs/msg/Odometry'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
 STRING = 'std_msgs/msg/String'
@@ -116,12 +120,16 @@ ROLE_TYPES: Mapping[str, str] = {
     'control_wrench': WRENCH_STAMPED,
     'disturbance_true': WRENCH_STAMPED,
     'disturbance_estimate': WRENCH_STAMPED,
+    'applied_wrench': WRENCH_STAMPED,
+    'disturbance_profile': WRENCH_STAMPED,
 }
 #: VesselTrack attribute holding each wrench role's (N, 3) array.
 WRENCH_FIELDS: Mapping[str, str] = {
     'control_wrench': 'tau',
     'disturbance_true': 'tau_d',
     'disturbance_estimate': 'tau_hat',
+    'applied_wrench': 'tau_applied',
+    'disturbance_profile': 'tau_profile',
 }
 SCENARIO_TOPIC = '/vessel_formation/scenario'
 SCENARIO_KEY = 'vessel_formation.scenario'
@@ -198,9 +206,10 @@ class VesselTrack:
 
     ``stamp_ns`` (N,) int64 are the odometry stamps [ns]. ``eta`` (N, 3) = x [m], y [m],
     psi [rad] in the world frame; ``nu`` (N, 3) = u, v [m/s], r [rad/s] in the body frame;
-    ``tau``, ``tau_d``, ``tau_hat`` (M, 3) = applied control wrench, true disturbance and
-    estimate [N, N, N m]. A wrench role whose stamps differ from ``stamp_ns`` has them in
-    ``role_stamps[role]``; otherwise it shares ``stamp_ns``.
+    ``tau``, ``tau_d``, ``tau_hat`` (M, 3) = commanded control wrench, true disturbance and
+    estimate [N, N, N m]; at sea also ``tau_applied`` (the thrusters' wrench) and
+    ``tau_profile`` (the synthetic part of tau_d). A wrench role whose stamps differ from
+    ``stamp_ns`` has them in ``role_stamps[role]``; otherwise it shares ``stamp_ns``.
     """
 
     stamp_ns: np.ndarray
@@ -209,6 +218,8 @@ class VesselTrack:
     tau: np.ndarray | None = None
     tau_d: np.ndarray | None = None
     tau_hat: np.ndarray | None = None
+    tau_applied: np.ndarray | None = None
+    tau_profile: np.ndarray | None = None
     role_stamps: dict[str, np.ndarray] = field(default_factory=dict)
 
     def stamps(self, role: str) -> np.ndarray:

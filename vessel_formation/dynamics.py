@@ -138,3 +138,60 @@ def rk4_step(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau: Any
         r += sixth * (kr1 + 2.0 * kr2 + 2.0 * kr3 + kr4)
         f_start = f_end
     return np.array([x, y, psi]), np.array([u, v, r])
+
+
+def rk4_step_env(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau: Any,
+                 disturbance: DisturbanceFn | None, substeps: int, env: Any
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rk4_step` with the sea state in the right-hand side (issue 12).
+
+    ``env`` is a :class:`~vessel_formation.environment.VesselEnvironment`: its
+    ``accel(t, psi, u, v, r, f1, f2, f3)`` replaces ``M^-1 (f - n(nu))`` at every stage (wind,
+    waves and the relative-velocity damping and Coriolis terms of the current), ``begin(t)``
+    prepares the sample interval. Same stage times, wrench hold and update as rk4_step.
+    """
+    x, y, psi = _vec3(eta, 'eta')
+    u, v, r = _vec3(nu, 'nu')
+    t1, t2, t3 = _vec3(tau, 'tau')
+    t0 = float(t)
+    hs = float(h) / int(substeps)
+    half = 0.5 * hs
+    sixth = hs / 6.0
+    env.begin(t0)
+    accel = env.accel
+
+    def wrench(time: float) -> tuple[float, float, float]:
+        if disturbance is None:
+            return t1, t2, t3
+        d1, d2, d3 = _vec3(disturbance(time), 'disturbance(t)')
+        return t1 + d1, t2 + d2, t3 + d3
+
+    f_start = wrench(t0)
+    for i in range(int(substeps)):
+        ts = t0 + i * hs
+        te = t0 + (i + 1) * hs
+        f_mid = wrench(ts + half)
+        f_end = wrench(te)
+        c, s = math.cos(psi), math.sin(psi)
+        kx1, ky1, kp1 = c * u - s * v, s * u + c * v, r
+        ku1, kv1, kr1 = accel(ts, psi, u, v, r, *f_start)
+        ps, us, vs, rs = psi + half * kp1, u + half * ku1, v + half * kv1, r + half * kr1
+        c, s = math.cos(ps), math.sin(ps)
+        kx2, ky2, kp2 = c * us - s * vs, s * us + c * vs, rs
+        ku2, kv2, kr2 = accel(ts + half, ps, us, vs, rs, *f_mid)
+        ps, us, vs, rs = psi + half * kp2, u + half * ku2, v + half * kv2, r + half * kr2
+        c, s = math.cos(ps), math.sin(ps)
+        kx3, ky3, kp3 = c * us - s * vs, s * us + c * vs, rs
+        ku3, kv3, kr3 = accel(ts + half, ps, us, vs, rs, *f_mid)
+        ps, us, vs, rs = psi + hs * kp3, u + hs * ku3, v + hs * kv3, r + hs * kr3
+        c, s = math.cos(ps), math.sin(ps)
+        kx4, ky4, kp4 = c * us - s * vs, s * us + c * vs, rs
+        ku4, kv4, kr4 = accel(te, ps, us, vs, rs, *f_end)
+        x += sixth * (kx1 + 2.0 * kx2 + 2.0 * kx3 + kx4)
+        y += sixth * (ky1 + 2.0 * ky2 + 2.0 * ky3 + ky4)
+        psi += sixth * (kp1 + 2.0 * kp2 + 2.0 * kp3 + kp4)
+        u += sixth * (ku1 + 2.0 * ku2 + 2.0 * ku3 + ku4)
+        v += sixth * (kv1 + 2.0 * kv2 + 2.0 * kv3 + kv4)
+        r += sixth * (kr1 + 2.0 * kr2 + 2.0 * kr3 + kr4)
+        f_start = f_end
+    return np.array([x, y, psi]), np.array([u, v, r])

@@ -18,6 +18,10 @@ ODOM = 'odom'
 CONTROL_WRENCH = 'control_wrench'
 DISTURBANCE_TRUE = 'disturbance_true'
 DISTURBANCE_ESTIMATE = 'disturbance_estimate'
+#: at sea (docs/sea_state.md): the thrusters' wrench, and the injector's synthetic profile
+#: (the simulator then publishes the lumped truth on disturbance_true)
+APPLIED_WRENCH = 'applied_wrench'
+DISTURBANCE_PROFILE = 'disturbance_profile'
 
 
 def vessel_topic(vessel: str, role: str) -> str:

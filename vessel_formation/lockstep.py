@@ -18,10 +18,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from vessel_formation.actuators import ThrusterBank
 from vessel_formation.control import FormationController
-from vessel_formation.dynamics import rk4_step
+from vessel_formation.dynamics import rk4_step, rk4_step_env
+from vessel_formation.environment import vessel_environment
 from vessel_formation.faults import VelocityNoise
-from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
+from vessel_formation.graph import (APPLIED_WRENCH, CONTROL_WRENCH, DISTURBANCE_ESTIMATE,
+                                    DISTURBANCE_PROFILE, DISTURBANCE_TRUE, ODOM)
 from vessel_formation.models import VesselModel
 from vessel_formation.observers import make_observer
 from vessel_formation.scenario import Scenario
@@ -36,11 +39,13 @@ class VesselSimulator:
     """One vessel's state, advanced one sample interval at a time."""
 
     def __init__(self, model: VesselModel, eta0: np.ndarray, nu0: np.ndarray,
-                 substeps: int) -> None:
+                 substeps: int, env: Any = None) -> None:
         self.model = model
         self.eta = np.array(eta0, dtype=float)
         self.nu = np.array(nu0, dtype=float)
         self.substeps = substeps
+        #: the sea state (environment.VesselEnvironment) in the right-hand side; None: calm
+        self.env = env
 
     def advance(self, t0_s: float, h_s: float, tau: np.ndarray, tau_d0: np.ndarray,
                 tau_d1: np.ndarray) -> None:
@@ -51,6 +56,10 @@ class VesselSimulator:
         def tau_d(t: float) -> np.ndarray:
             return d0 + (t - t0_s) * slope
 
+        if self.env is not None:
+            self.eta, self.nu = rk4_step_env(self.model, self.eta, self.nu, t0_s, h_s, tau,
+                                             tau_d, self.substeps, self.env)
+            return
         self.eta, self.nu = rk4_step(self.model, self.eta, self.nu, t0_s, h_s, tau, tau_d,
                                      self.substeps)
 
@@ -198,6 +207,10 @@ class Engine:
     def output_key(self) -> Key:
         raise NotImplementedError
 
+    def output_keys(self) -> list[Key]:
+        """Every stream the engine publishes; the first is :meth:`output_key`."""
+        return [self.output_key()]
+
     def needed(self, k: int) -> list[tuple[Key, int]]:
         """The (input, stamp) pairs step ``k`` needs."""
         raise NotImplementedError
@@ -270,16 +283,33 @@ class SimEngine(Engine):
 
     def __init__(self, scenario: Scenario, vessel: str, *, realtime: bool = False) -> None:
         spec = scenario.vessels[vessel]
-        self.sim = VesselSimulator(spec.model, spec.eta0, spec.nu0, scenario.substeps)
+        # at sea (docs/sea_state.md): the injector's profile comes in on disturbance_profile
+        # and this engine publishes the lumped truth, and the thrusters' wrench if any
+        self.at_sea = scenario.at_sea
+        period_s = scenario.period_ns / 1e9
+        env = (vessel_environment(spec.model, spec.model.hull, scenario.environment, vessel,
+                                  period_s) if scenario.environment is not None else None)
+        self.thrusters = (ThrusterBank(spec.model.thrusters, period_s)
+                          if scenario.has_actuators(vessel) else None)
+        self.sim = VesselSimulator(spec.model, spec.eta0, spec.nu0, scenario.substeps, env)
         #: sensor noise on the published nu (faults.velocity_noise_std); None: exact
         self.noise = VelocityNoise(scenario.faults, vessel) if scenario.faults.noisy else None
+        self._dist_role = DISTURBANCE_PROFILE if self.at_sea else DISTURBANCE_TRUE
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
-        return [Key(self.vessel, CONTROL_WRENCH), Key(self.vessel, DISTURBANCE_TRUE)]
+        return [Key(self.vessel, CONTROL_WRENCH), Key(self.vessel, self._dist_role)]
 
     def output_key(self) -> Key:
         return Key(self.vessel, ODOM)
+
+    def output_keys(self) -> list[Key]:
+        keys = [Key(self.vessel, ODOM)]
+        if self.at_sea:
+            keys.append(Key(self.vessel, DISTURBANCE_TRUE))
+        if self.thrusters is not None:
+            keys.append(Key(self.vessel, APPLIED_WRENCH))
+        return keys
 
     def trigger(self) -> Key | None:
         return None                            # real time: the wall clock steps the vessel
@@ -288,8 +318,8 @@ class SimEngine(Engine):
         if k == 0:
             return []
         s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
-        return [(Key(self.vessel, CONTROL_WRENCH), s0), (Key(self.vessel, DISTURBANCE_TRUE), s0),
-                (Key(self.vessel, DISTURBANCE_TRUE), s1)]
+        return [(Key(self.vessel, CONTROL_WRENCH), s0), (Key(self.vessel, self._dist_role), s0),
+                (Key(self.vessel, self._dist_role), s1)]
 
     def _advance(self) -> list[Emission]:
         if self.realtime and self.k > 0:
@@ -305,9 +335,10 @@ class SimEngine(Engine):
         return out
 
     def _step(self, k: int) -> list[Emission]:
+        out: list[Emission] = []
         if k > 0:
             s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
-            dist = self.inboxes[Key(self.vessel, DISTURBANCE_TRUE)]
+            dist = self.inboxes[Key(self.vessel, self._dist_role)]
             ctrl = self.inboxes[Key(self.vessel, CONTROL_WRENCH)]
             if self.realtime:                  # zero-order hold of whatever has arrived
                 tau = self.applied_command(ctrl, s0)
@@ -318,10 +349,30 @@ class SimEngine(Engine):
                     inbox.drop_before(s0)
             else:
                 tau, d0, d1 = ctrl.get(s0), dist.get(s0), dist.get(s1)
+            if self.thrusters is not None:
+                tau, _ = self.thrusters.step(tau)
+                out.append(Emission(Key(self.vessel, APPLIED_WRENCH), s0, tau))
             t0 = stamp_to_s(s0)
             self.sim.advance(t0, stamp_to_s(s1) - t0, tau, d0, d1)
+        s = self.clock.stamp(k)
         nu = self.sim.nu.copy() if self.noise is None else self.noise(self.sim.nu)
-        return [Emission(self.output_key(), self.clock.stamp(k), (self.sim.eta.copy(), nu))]
+        out.append(Emission(self.output_key(), s, (self.sim.eta.copy(), nu)))
+        if self.at_sea:
+            out.append(Emission(Key(self.vessel, DISTURBANCE_TRUE), s, self.truth(s)))
+        if self.thrusters is not None and k == self.clock.n_steps:
+            # the end-of-run sample: the thrust reached at t_n (the command stamped t_n is
+            # never applied; the run ends)
+            out.append(Emission(Key(self.vessel, APPLIED_WRENCH), s, self.thrusters.wrench()))
+        return out
+
+    def truth(self, stamp_ns: int) -> np.ndarray:
+        """The lumped disturbance at a sample (observer's model form): the scenario's profile
+        plus the environment's wind, waves and current terms at the true state."""
+        t = stamp_to_s(stamp_ns)
+        tau_d = np.asarray(self.scenario.vessels[self.vessel].disturbance(t), dtype=float)
+        if self.sim.env is None:
+            return tau_d
+        return tau_d + self.sim.env.lumped(t, float(self.sim.eta[2]), self.sim.nu)
 
 
 class InjectorEngine(Engine):
@@ -349,7 +400,8 @@ class InjectorEngine(Engine):
         return None                            # it runs ahead: odometry gaps change nothing
 
     def output_key(self) -> Key:
-        return Key(self.vessel, DISTURBANCE_TRUE)
+        return Key(self.vessel, DISTURBANCE_PROFILE if self.scenario.at_sea
+                   else DISTURBANCE_TRUE)
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
         if k <= self.window:
@@ -380,10 +432,13 @@ class ObserverEngine(Engine):
         spec = scenario.vessels[vessel]
         self.observer = make_observer(spec.observer, spec.model, spec.gains,
                                       lag_compensation=scenario.lag_compensation)
+        #: the wrench the observer assumes: commanded, or applied (actuators.observer_input)
+        self.wrench_key = Key(vessel, APPLIED_WRENCH if scenario.observer_uses_applied(vessel)
+                              else CONTROL_WRENCH)
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
-        return [Key(self.vessel, ODOM), Key(self.vessel, CONTROL_WRENCH)]
+        return [Key(self.vessel, ODOM), self.wrench_key]
 
     def output_key(self) -> Key:
         return Key(self.vessel, DISTURBANCE_ESTIMATE)
@@ -391,13 +446,13 @@ class ObserverEngine(Engine):
     def needed(self, k: int) -> list[tuple[Key, int]]:
         need = [(Key(self.vessel, ODOM), self.clock.stamp(k))]
         if k > 0 and not self.realtime:
-            need.append((Key(self.vessel, CONTROL_WRENCH), self.clock.stamp(k - 1)))
+            need.append((self.wrench_key, self.clock.stamp(k - 1)))
         return need
 
     def _step(self, k: int) -> list[Emission]:
         s = self.clock.stamp(k)
         _, nu = self.inboxes[Key(self.vessel, ODOM)].get(s)
-        ctrl = self.inboxes[Key(self.vessel, CONTROL_WRENCH)]
+        ctrl = self.inboxes[self.wrench_key]
         if k == 0:
             tau = np.zeros(3)
         elif self.realtime:                    # the command in force: zero-order hold

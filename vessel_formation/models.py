@@ -18,17 +18,21 @@ added-mass form for a symmetric ``M``), which reproduces the paper's (33) and (3
 which covers the paper's (34) and (38) and the published CyberShip II model.
 
 Presets: ``cybership2`` (the paper's leader as printed, (32)-(35)), ``cybership2_skjetne``
-(the published model it cites) and ``paper_follower`` ((36)-(39)).
+(the published model it cites), ``paper_follower`` ((36)-(39)) and ``otter`` (Maritime
+Robotics' Otter USV, Fossen's parameters). Each carries hull particulars and a thruster
+layout for scenarios with an environment or actuators (docs/sea_state.md).
 """
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vessel_formation.actuators import ThrusterLayout, layout_from_config
+from vessel_formation.environment import HullParticulars, hull_from_config
 from vessel_formation.errors import ConfigError
 from vessel_formation.validate import (as_mapping, as_matrix, as_str, check_keys,
                                        load_yaml_text, read_text_file)
@@ -64,8 +68,13 @@ class VesselModel:
         3x3 damping coefficients; ``D(nu) = D0 + |u| D_abs_u + u^2 D_uu + |v| D_abs_v
         + |r| D_abs_r`` [N*s/m, N*s, N*m*s/rad, ... per row/column unit].
 
+    hull, thrusters:
+        Optional :class:`~vessel_formation.environment.HullParticulars` and
+        :class:`~vessel_formation.actuators.ThrusterLayout` (model files: ``hull:``,
+        ``thrusters:``), used only when a scenario has an environment or actuators.
+
     All arrays are stored as read-only float64 copies. ``M_inv`` is cached. Equality
-    compares the name and every array exactly.
+    compares the name and every array exactly (the dynamics, not hull or thrusters).
     """
 
     name: str
@@ -75,6 +84,11 @@ class VesselModel:
     D_uu: np.ndarray = field(default_factory=_zeros33)
     D_abs_v: np.ndarray = field(default_factory=_zeros33)
     D_abs_r: np.ndarray = field(default_factory=_zeros33)
+    #: sea-keeping particulars (environment.py) and thrusters (actuators.py); not part of
+    #: the dynamics, hence not of equality; used only by scenarios with an environment or
+    #: actuators
+    hull: HullParticulars | None = field(default=None, compare=False)
+    thrusters: ThrusterLayout | None = field(default=None, compare=False)
     M_inv: np.ndarray = field(init=False, repr=False)
     _m: tuple[float, ...] = field(init=False, repr=False)
     _minv: tuple[float, ...] = field(init=False, repr=False)
@@ -265,10 +279,85 @@ def _paper_follower() -> VesselModel:
                        D0=np.diag([25.0, 25.0, 15.0]))
 
 
-#: Named models; see each builder's docstring for sources.
+#: CyberShip II (1:70): L = 1.255 m, B = 0.29 m and m = 23.8 kg as in Skjetne, Smogeli and
+#: Fossen (2004); the draft follows from the mass with a block coefficient of about 0.8; the
+#: wind areas assume 0.1 m of freeboard and superstructure (our estimate, not published).
+CYBERSHIP2_HULL = HullParticulars(scale=70.0, length_m=1.255, beam_m=0.29, draft_m=0.08,
+                                  area_frontal_m2=0.03, area_lateral_m2=0.12)
+
+
+def _cybership2_thrusters() -> ThrusterLayout:
+    """CyberShip II's layout (Skjetne, Smogeli and Fossen 2004): two aft main propellers with
+    rudders and one bow tunnel thruster. Positions, limits, lags and rates are OUR ESTIMATES
+    for the 1.255 m hull (the paper's text we could check gives the layout, not these
+    numbers); see docs/sea_state.md."""
+    return layout_from_config([
+        {'name': 'port_main', 'type': 'rudder_propeller', 'x_m': -0.55, 'y_m': -0.08,
+         'max_n': 4.0, 'max_reverse_n': 2.0, 'max_lateral_n': 1.5, 'time_constant_s': 0.2,
+         'rate_n_s': 20.0},
+        {'name': 'starboard_main', 'type': 'rudder_propeller', 'x_m': -0.55, 'y_m': 0.08,
+         'max_n': 4.0, 'max_reverse_n': 2.0, 'max_lateral_n': 1.5, 'time_constant_s': 0.2,
+         'rate_n_s': 20.0},
+        {'name': 'bow_tunnel', 'type': 'tunnel', 'x_m': 0.47, 'y_m': 0.0, 'max_n': 1.5,
+         'max_reverse_n': 1.5, 'time_constant_s': 0.2, 'rate_n_s': 20.0},
+    ], 'thrusters')
+
+
+def _otter() -> VesselModel:
+    """Maritime Robotics Otter USV (L = 2.0 m, B = 1.08 m, 55 kg hull + 25 kg payload), the
+    3-DOF (surge, sway, yaw) part of Fossen's model in PythonVehicleSimulator (vehicles/otter.py,
+    after Fossen 2021): rigid body about the origin midships with the payload's centre of
+    gravity r_g = [0.1375, 0, -0.2469] m, yaw radius of gyration 0.25 L, added mass
+    X_udot = -0.1 m, Y_vdot = -1.5 m, N_rdot = -1.7 I_z, hence
+    ``M = [[85.5, 0, 0], [0, 162.5, 11], [0, 11, 41.445]]``; linear damping X_u = -24.4 g/U_max
+    (U_max = 6 knots) = -77.55, Y_v = 0, N_r = -m66/T_yaw (T_yaw = 1 s) = -41.45; the nonlinear
+    yaw damping 10 |N_r| |r| r; and Fossen's cross-flow drag (Hoerner C_D = 1.004 at B/2T =
+    0.64, draft T = 0.195 m) in its pure-sway and pure-yaw limits ``0.5 rho T C_D L |v| v`` and
+    ``0.5 rho T C_D L^4/32 |r| r`` (simplification: the v-r cross terms of the strip integral
+    are left out). Thrusters: two fixed propellers at y = -/+0.395 m, bollard pull 119.7 N
+    forward and 66.7 N reverse each (k_pos n_max^2, k_neg n_min^2), time constant 1 s (applied to
+    thrust rather than shaft speed: simplification). D is only positive semi-definite in sway
+    (Y_v = 0): nu^T D nu >= 0, > 0 for v != 0 through the quadratic term.
+    """
+    rho, T_draft, cd, L = 1025.0, 0.19512195121951217, 1.004184470989761, 2.0
+    cf = 0.5 * rho * T_draft * cd
+    hull = HullParticulars(scale=1.0, length_m=2.0, beam_m=1.08, draft_m=0.195,
+                           area_frontal_m2=0.33, area_lateral_m2=0.70)
+    thrusters = layout_from_config([
+        {'name': 'port', 'type': 'fixed', 'x_m': -1.0, 'y_m': -0.395, 'angle_deg': 0.0,
+         'max_n': 119.682, 'max_reverse_n': 66.708, 'time_constant_s': 1.0,
+         'rate_n_s': 250.0},
+        {'name': 'starboard', 'type': 'fixed', 'x_m': -1.0, 'y_m': 0.395, 'angle_deg': 0.0,
+         'max_n': 119.682, 'max_reverse_n': 66.708, 'time_constant_s': 1.0,
+         'rate_n_s': 250.0},
+    ], 'thrusters')
+    n_r = 41.445078125
+    return VesselModel(
+        name='otter',
+        M=np.array([[85.5, 0.0, 0.0], [0.0, 162.5, 11.0], [0.0, 11.0, 41.445078125]]),
+        D0=np.diag([77.55443234836703, 0.0, n_r]),
+        D_abs_v=np.diag([0.0, cf * L, 0.0]),
+        D_abs_r=np.diag([0.0, 0.0, cf * L ** 4 / 32.0 + 10.0 * n_r]),
+        hull=hull, thrusters=thrusters)
+
+
+def _with_particulars(model: VesselModel, hull: HullParticulars,
+                      thrusters: ThrusterLayout | None) -> VesselModel:
+    return replace(model, hull=hull, thrusters=thrusters)
+
+
+#: Named models; see each builder's docstring for sources. The paper's followers get
+#: CyberShip II's hull and thrusters (an assumption: the paper gives no dimensions; their
+#: masses, 15-22 kg, are of the same model-ship class).
 PRESETS: dict[str, VesselModel] = {
     model.name: model
-    for model in (_cybership2_paper(), _cybership2_skjetne(), _paper_follower())
+    for model in (_with_particulars(_cybership2_paper(), CYBERSHIP2_HULL,
+                                    _cybership2_thrusters()),
+                  _with_particulars(_cybership2_skjetne(), CYBERSHIP2_HULL,
+                                    _cybership2_thrusters()),
+                  _with_particulars(_paper_follower(), CYBERSHIP2_HULL,
+                                    _cybership2_thrusters()),
+                  _otter())
 }
 
 
@@ -294,13 +383,18 @@ def _prefixed(err: ConfigError, field: str, source: str | None,
 
 def _model_from_mapping(cfg: Mapping[str, Any], field: str, default_name: str) -> VesselModel:
     check_keys(cfg, field, required=('M', 'D0'),
-               optional=('name',) + DAMPING_TERMS[1:])
+               optional=('name',) + DAMPING_TERMS[1:] + ('hull', 'thrusters'))
     prefix = f'{field}.' if field else ''
     name = as_str(cfg.get('name', default_name), prefix + 'name')
     arrays = {key: as_matrix(cfg[key], prefix + key) for key in ('M',) + DAMPING_TERMS
               if key in cfg}
+    extras: dict[str, Any] = {}
+    if cfg.get('hull') is not None:
+        extras['hull'] = hull_from_config(cfg['hull'], prefix + 'hull')
+    if cfg.get('thrusters') is not None:
+        extras['thrusters'] = layout_from_config(cfg['thrusters'], prefix + 'thrusters')
     try:
-        return VesselModel(name=name, **arrays)
+        return VesselModel(name=name, **arrays, **extras)
     except ConfigError as err:
         raise _prefixed(err, field, None) from err
 
@@ -372,12 +466,18 @@ def model_from_config(cfg: Any, *, field: str = 'model',
         raise
 
 
-def model_to_config(model: VesselModel) -> dict[str, Any]:
-    """Plain-YAML description of ``model`` (all six matrices as nested lists).
+def model_to_config(model: VesselModel, *, particulars: bool = True) -> dict[str, Any]:
+    """Plain-YAML description of ``model`` (all six matrices as nested lists, plus ``hull``
+    and ``thrusters`` when present and ``particulars`` is set).
 
-    ``model_from_config(model_to_config(m)) == m``.
+    ``model_from_config(model_to_config(m)) == m``. Scenarios without environment or
+    actuators record their models without particulars (so their bags stay as they were).
     """
     out: dict[str, Any] = {'name': model.name, 'M': model.M.tolist()}
     for key in DAMPING_TERMS:
         out[key] = getattr(model, key).tolist()
+    if particulars and model.hull is not None:
+        out['hull'] = model.hull.to_config()
+    if particulars and model.thrusters is not None:
+        out['thrusters'] = model.thrusters.to_config()
     return out

@@ -18,9 +18,12 @@ from typing import Any
 import numpy as np
 import yaml
 
+from vessel_formation.actuators import ActuatorConfig, actuators_from_config
 from vessel_formation.control import (LineReference, PidGains, pid_gains_from_config,
                                       reference_from_config)
 from vessel_formation.disturbances import Disturbance, disturbance_from_config, sup_norm
+from vessel_formation.environment import (EnvironmentConfig, environment_from_config,
+                                          vessel_environment)
 from vessel_formation.errors import ConfigError
 from vessel_formation.faults import Faults, faults_from_config
 from vessel_formation.graph import CommGraph, graph_from_config
@@ -69,6 +72,21 @@ class Scenario:
     default_observer: ObserverMethod
     faults: Faults = field(default_factory=Faults)
     warnings: tuple[str, ...] = field(default=())
+    #: sea state (docs/sea_state.md); None: calm water, as before issue 12
+    environment: EnvironmentConfig | None = None
+    #: thrusters; None: the commanded wrench is applied exactly
+    actuators: ActuatorConfig | None = None
+
+    @property
+    def at_sea(self) -> bool:
+        """True with an environment or actuators (the simulator then publishes the truth)."""
+        return self.environment is not None or self.actuators is not None
+
+    def has_actuators(self, vessel: str) -> bool:
+        return self.actuators is not None and vessel in self.actuators.vessels
+
+    def observer_uses_applied(self, vessel: str) -> bool:
+        return self.has_actuators(vessel) and self.actuators.observer_input.value == 'applied'
 
     @property
     def period_ns(self) -> int:
@@ -124,7 +142,8 @@ class Scenario:
                 vessels[name] = replace(spec, observer=method,
                                         gains=gains_from_config(method, base, '--param'))
             out = replace(out, vessels=vessels)
-        return replace(out, warnings=tuple(_ke2_warnings(out.vessels)))
+        return replace(out, warnings=tuple(_ke2_warnings(out.vessels))
+                       + (out.actuators.warnings if out.actuators else ()))
 
     def to_config(self) -> dict[str, Any]:
         """The effective scenario as plain data (written into every bag)."""
@@ -139,9 +158,11 @@ class Scenario:
                           **{m.value: gains_to_config(g)
                              for m, g in self.observer_gains.items()}},
             'graph': self.graph.to_config(),
+            **({'environment': self.environment.to_config()} if self.environment else {}),
+            **({'actuators': self.actuators.to_config()} if self.actuators else {}),
             'vessels': {
                 name: {
-                    'model': model_to_config(s.model),
+                    'model': model_to_config(s.model, particulars=self.at_sea),
                     'initial': {'x_m': float(s.eta0[0]), 'y_m': float(s.eta0[1]),
                                 'psi_deg': math.degrees(float(s.eta0[2])),
                                 'nu': s.nu0.tolist()},
@@ -245,7 +266,7 @@ def scenario_from_config(cfg: Any, *, source: str | None = None) -> Scenario:
 def _scenario_from_config(cfg: Any, source: str | None) -> Scenario:
     cfg = as_mapping(cfg, '(top level)')
     check_keys(cfg, '', required=('scenario', 'reference', 'controller', 'graph', 'vessels'),
-               optional=('observers', 'faults'))
+               optional=('observers', 'faults', 'environment', 'actuators'))
     run = as_mapping(cfg['scenario'], 'scenario')
     check_keys(run, 'scenario', required=('name', 'duration_s', 'rate_hz'),
                optional=('substeps', 'lag_compensation', 'metrics'))
@@ -279,7 +300,18 @@ def _scenario_from_config(cfg: Any, source: str | None) -> Scenario:
         default_observer=default_obs,
         faults=faults_from_config(cfg.get('faults', {}), vessels, duration_s),
     )
-    return replace(scenario, warnings=tuple(_ke2_warnings(vessels)))
+    extra: list[str] = []
+    if cfg.get('environment') is not None:
+        env = environment_from_config(cfg['environment'], vessels)
+        for name, spec in vessels.items():          # every vessel at sea needs a hull
+            vessel_environment(spec.model, spec.model.hull, env, name, scenario.period_ns / 1e9)
+        scenario = replace(scenario, environment=env)
+    if cfg.get('actuators') is not None:
+        act = actuators_from_config(cfg['actuators'],
+                                    {name: spec.model for name, spec in vessels.items()})
+        scenario = replace(scenario, actuators=act)
+        extra += list(act.warnings)
+    return replace(scenario, warnings=tuple(_ke2_warnings(vessels)) + tuple(extra))
 
 
 def load_scenario(path: str | Path) -> Scenario:

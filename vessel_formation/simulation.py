@@ -27,7 +27,8 @@ import numpy as np
 
 from vessel_formation.bag import VesselTrack
 from vessel_formation.dynamics import seen_eta
-from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
+from vessel_formation.graph import (APPLIED_WRENCH, CONTROL_WRENCH, DISTURBANCE_ESTIMATE,
+                                    DISTURBANCE_PROFILE, DISTURBANCE_TRUE, ODOM)
 from vessel_formation.errors import ConfigError
 from vessel_formation.faults import FaultyLink
 from vessel_formation.lockstep import (  # noqa: F401 (re-exported for callers)
@@ -36,7 +37,8 @@ from vessel_formation.scenario import Scenario
 
 #: bag field of each wrench role
 WRENCH_FIELD = {CONTROL_WRENCH: 'tau', DISTURBANCE_TRUE: 'tau_d',
-                DISTURBANCE_ESTIMATE: 'tau_hat'}
+                DISTURBANCE_ESTIMATE: 'tau_hat', APPLIED_WRENCH: 'tau_applied',
+                DISTURBANCE_PROFILE: 'tau_profile'}
 
 
 def delivered(emission: Emission) -> Emission:
@@ -60,7 +62,7 @@ def lockstep_links(scenario: Scenario,
                           value=faults.kill[0].node, source=scenario.source)
     links = {}
     for engine in engines:
-        topic = engine.output_key().topic
+        topic = engine.output_key().topic          # faults act on the main output only
         spec = faults.link(topic)
         if spec is not None:
             links[topic] = FaultyLink(spec, faults.seed, topic)
@@ -79,6 +81,11 @@ def run_scenario(scenario: Scenario, *,
             subscribers[key].append(engine)
     rec = {v: {f: np.zeros((n + 1, 3)) for f in ('eta', 'nu', 'tau', 'tau_d', 'tau_hat')}
            for v in scenario.vessels}
+    for engine in engines:                     # at sea: the thrusters' wrench, the profile
+        for key in engine.output_keys():
+            field = WRENCH_FIELD.get(key.role)
+            if field is not None and field not in rec[key.vessel]:
+                rec[key.vessel][field] = np.zeros((n + 1, 3))
     links = lockstep_links(scenario, engines)
     queue: deque[Emission] = deque()
     for engine in engines:

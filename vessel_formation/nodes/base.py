@@ -204,6 +204,13 @@ class EngineNode(Node):
         out = self.engine.output_key()
         self._encode, msg_type = self._encoder(out)
         self.publisher = self.create_publisher(msg_type, out.topic, DATA_QOS)
+        #: further outputs (the simulator at sea: truth, applied wrench), no faults on them
+        self.extra: dict[Key, tuple[Any, Callable[[Emission], bytes], int]] = {}
+        for key in self.engine.output_keys()[1:]:
+            encode, extra_type = self._encoder(key)
+            self.extra[key] = (self.create_publisher(extra_type, key.topic, DATA_QOS), encode,
+                               expected_subscribers(self.scenario, key,
+                                                    recording=self.recording))
         faults = self.scenario.faults
         link = faults.link(out.topic)
         #: faults.topics acting on this node's output (None: every message goes out as is)
@@ -383,6 +390,10 @@ class EngineNode(Node):
             self._finish(EXIT_OK, 'run complete')
 
     def publish(self, em: Emission) -> None:
+        extra = self.extra.get(em.key)
+        if extra is not None:
+            extra[0].publish(extra[1](em))
+            return
         data = self._encode(em)
         if self.link is None:
             self.publisher.publish(data)
@@ -447,11 +458,12 @@ class EngineNode(Node):
         """Block until every subscriber acknowledged every sample (False after the timeout)."""
         timeout = max(self.input_timeout_s, ACK_TIMEOUT_S)
         deadline = self._now() + timeout
-        while not self.publisher.wait_for_all_acked(Duration(seconds=0.5)):
-            if self._now() > deadline or not self.context.ok():
-                self.get_logger().error(f'{self.publisher.topic_name}: not every subscriber '
-                                        f'acknowledged within {timeout:g} s')
-                return False
+        for pub in [self.publisher] + [e[0] for e in self.extra.values()]:
+            while not pub.wait_for_all_acked(Duration(seconds=0.5)):
+                if self._now() > deadline or not self.context.ok():
+                    self.get_logger().error(f'{pub.topic_name}: not every subscriber '
+                                            f'acknowledged within {timeout:g} s')
+                    return False
         return True
 
     def _finish(self, code: int, why: str) -> None:
@@ -477,7 +489,8 @@ class EngineNode(Node):
     def _startup_check(self) -> None:
         if self._ready or self.exit_code is not None:
             return
-        gaps = endpoint_gaps([(self.publisher, self._expected)], self.inputs)
+        gaps = endpoint_gaps([(self.publisher, self._expected)]
+                             + [(e[0], e[2]) for e in self.extra.values()], self.inputs)
         if not self.barrier.update(not gaps):
             if self._now() - self._t_start > self.startup_timeout_s:
                 why = '; '.join(gaps) if gaps else self.barrier.status()

@@ -38,7 +38,7 @@ from vessel_formation.scenario import load_scenario
 
 def scenario_keys(scenario: Any) -> list[Key]:
     """Every stream the graph publishes: each engine's output, vessel by vessel."""
-    return [e.output_key() for e in scenario_engines(scenario)]
+    return [key for e in scenario_engines(scenario) for key in e.output_keys()]
 
 
 #: how long [s, simulated] a message waits for older, late ones before it is written
