@@ -20,6 +20,7 @@ EXECUTABLES = {
     'bag_repair': 'vessel_formation.cli.bag_repair:main',
     'bag_player': 'vessel_formation.nodes.bag_player:main',
     'bench': 'vessel_formation.cli.bench:main',
+    'sea_bench': 'vessel_formation.cli.sea_bench:main',
     'generate': 'vessel_formation.cli.generate:main',
     'study': 'vessel_formation.cli.study:main',
     'vessel_nodes': 'vessel_formation.nodes.vessel_nodes:main',

@@ -186,3 +186,33 @@ def test_actuators_need_thrusters_in_the_model() -> None:
     with pytest.raises(ConfigError) as info:
         scenario_from_config(cfg)
     assert info.value.field == 'actuators.vessels' and 'thrusters' in str(info.value)
+
+
+def test_sea_state_study_variants_and_result(tmp_path: Path) -> None:
+    from vessel_formation import studies as st
+    from vessel_formation.analysis import run_report
+    from vessel_formation.bag import read_run_bag, write_run_bag
+    from vessel_formation.scenario import load_scenario
+
+    base = load_scenario(ROOT / 'config' / 'sea_state_moderate.yaml')
+    variants = st.sea_state_variants(st.study_base(base, 'sea_state'), tmp_path)
+    assert len(variants) == 3 * len(st.SEA_OBSERVERS) * 2 * 2
+    assert len({v.bag for v in variants}) == len(variants)
+    rough = [v for v in variants if v.fields['sea_state'] == 'rough']
+    assert all(v.scenario.environment.vessels['vessel_1'].waves.hs_m == 5.0 for v in rough)
+    pick = [v for v in variants if v.fields['observer'] == 'ecdo' and v.fields['gain_set']
+            == 'noise' and v.fields['feedforward'] and v.fields['sigma'] > 0][:1]
+    assert pick[0].scenario.vessels['vessel_1'].gains.k0 == 2.0
+    assert pick[0].scenario.faults.noisy and pick[0].scenario.controller.feedforward
+    cfg = pick[0].scenario.to_config()
+    cfg['scenario']['duration_s'] = 1.0
+    cfg['scenario']['metrics']['ss_start_s'] = 0.5
+    sc = scenario_from_config(cfg)
+    v = st.Variant(pick[0].label, sc, tmp_path / 'one', pick[0].fields)
+    write_run_bag(v.bag, run_scenario(sc), scenario_yaml=sc.to_yaml())
+    run = read_run_bag(v.bag)
+    result = st.sea_state_result([v], [run_report(run)], [run])
+    row = result['rows'][0]
+    assert row['est_rms_ss_worst'] > 0 and row['eff_rms_ss_worst'] > 0
+    assert 0.0 <= row['saturation_fraction'] <= 1.0
+    assert len(st.sea_state_table(result)) == 3

@@ -294,3 +294,29 @@ def test_environment_config_parts_off() -> None:
     env = environment_from_config({'preset': 'calm', 'wind': None}, {'a': None})
     assert env.vessels['a'].wind is None and env.vessels['a'].waves is not None
     copy.deepcopy(env)
+
+
+def test_bad_sea_state_file_exits_2_and_writes_nothing(tmp_path: Path, capsys) -> None:
+    from vessel_formation.cli import simulate
+
+    cfg = paper_cfg(1.0)
+    cfg['environment'] = {'waves': {'hs_m': -1.0, 'tp_s': 8.0}}
+    bad = tmp_path / 'bad_sea.yaml'
+    bad.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / 'out'
+    assert simulate.main([str(bad), '--out', str(out), '--quiet']) == 2
+    err = capsys.readouterr().err
+    assert 'bad_sea.yaml' in err and 'environment.waves.hs_m' in err and '-1.0' in err
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ['bad_sea.yaml']
+
+
+def test_example_sea_scenarios_load() -> None:
+    from vessel_formation.scenario import load_scenario
+
+    for name in ('calm', 'moderate', 'rough'):
+        sc = load_scenario(ROOT / 'config' / f'sea_state_{name}.yaml')
+        assert sc.environment is not None and sc.actuators is not None
+        assert sc.environment.raw['preset'] == name
+    mixed = load_scenario(ROOT / 'config' / 'mixed_formation.yaml')
+    assert mixed.vessels['vessel_2'].model.name == 'otter'
+    assert any('sway' in w for w in mixed.warnings)

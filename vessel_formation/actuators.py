@@ -180,6 +180,9 @@ class Allocator:
     def allocate(self, tau: Any) -> tuple[np.ndarray, bool]:
         """(f, saturated): extended forces inside their bounds for the wrench ``tau``."""
         tau = np.asarray(tau, dtype=float)
+        sol = self._p(self._all) @ tau                  # the plain pseudo-inverse first
+        if bool(np.all(sol >= self.lower)) and bool(np.all(sol <= self.upper)):
+            return sol, False
         f = np.zeros(self.r)
         free = np.ones(self.r, dtype=bool)
         saturated = False

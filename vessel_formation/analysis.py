@@ -25,6 +25,18 @@ def scenario_config(run: RunBag) -> dict[str, Any] | None:
     return copy.deepcopy(cfg) if isinstance(cfg, dict) else None
 
 
+def effective_disturbance(track: Any) -> np.ndarray | None:
+    """tau_d + tau_applied - tau [N, N, N m]: the disturbance an observer fed the commanded
+    wrench should estimate (None without an applied wrench on the odometry stamps)."""
+    if track.tau_applied is None or track.tau is None or track.tau_d is None:
+        return None
+    n = track.stamp_ns.size
+    roles = ('control_wrench', 'disturbance_true', 'applied_wrench')
+    if any(not np.array_equal(track.stamps(r), track.stamp_ns) for r in roles) or n == 0:
+        return None
+    return track.tau_d + track.tau_applied - track.tau
+
+
 def _rate_from_stamps(stamps_ns: np.ndarray) -> float | None:
     if stamps_ns.size < 2:
         return None
@@ -67,6 +79,13 @@ def run_report(run: RunBag, *, tol: float | None = None,
                 m = estimation_metrics(common / 1e9, track.tau_hat[i_hat], track.tau_d[i_d],
                                        tol=tol, ss_start_s=ss_start_s).to_dict()
                 entry.update({k: m[k] for k in keys})
+            eff = effective_disturbance(track)
+            if eff is not None:
+                # at sea with thrusters: the observer (fed the commanded wrench) sees the
+                # truth plus what the thrusters failed to deliver (docs/sea_state.md)
+                m = estimation_metrics(track.stamp_ns / 1e9, track.tau_hat, eff, tol=tol,
+                                       ss_start_s=ss_start_s).to_dict()
+                entry['vs_effective'] = {k: m[k] for k in keys}
         out['vessels'][name] = entry
     graph = cfg.get('graph') or {}
     leader = graph.get('leader')

@@ -40,12 +40,22 @@ from vessel_formation.observers import (ObserverMethod, TsmoGains, gains_to_conf
 from vessel_formation.reestimation import interval_means, reestimate_track
 from vessel_formation.scenario import Scenario
 
-STUDY_NAMES: tuple[str, ...] = ('feedforward', 'sample_rate', 'noise', 'bound')
+STUDY_NAMES: tuple[str, ...] = ('feedforward', 'sample_rate', 'noise', 'bound', 'sea_state')
 #: the observers compared: the paper's (31), (30) and its two comparators
 OBSERVERS: tuple[str, ...] = ('tsmo', 'nonlinear', 'ftdo', 'ecdo')
 #: run length of each study [s] (steady state from the scenario's ss_start_s, 10 s)
 DURATION_S: dict[str, float] = {'feedforward': 20.0, 'sample_rate': 15.0, 'noise': 15.0,
-                                'bound': 15.0}
+                                'bound': 15.0, 'sea_state': 20.0}
+#: the sea_state study (docs/sea_state.md): sea states, noise levels and observer gain sets
+#: (each observer with the paper's / default gains and with the gains the noise study found
+#: at sigma = 1e-3, README "Velocity noise"; FTDO's found gains are its defaults)
+SEA_STATES: tuple[str, ...] = ('calm', 'moderate', 'rough')
+SEA_NOISE_LEVELS: tuple[float, ...] = (0.0, 1e-3)
+SEA_OBSERVERS: tuple[tuple[str, str, dict[str, float]], ...] = (
+    ('tsmo', 'paper', {}), ('tsmo', 'noise', {'ke1': 27.5, 'eps': 10.0}),
+    ('nonlinear', 'paper', {}), ('nonlinear', 'noise', {'ke1': 27.5, 'eps': 10.0}),
+    ('ftdo', 'default', {}), ('ecdo', 'default', {}), ('ecdo', 'noise', {'k0': 2.0}),
+)
 RATES_HZ: tuple[float, ...] = (10.0, 20.0, 50.0, 100.0, 200.0, 1000.0)
 #: velocity-noise levels: the same std on u [m/s], v [m/s] and r [rad/s]
 NOISE_LEVELS: tuple[float, ...] = (0.0, 1e-4, 1e-3, 1e-2)
@@ -102,6 +112,10 @@ def study_base(base: Scenario, study: str, duration_s: float | None = None) -> S
         raise ConfigError('study', f'unknown study; expected one of {list(STUDY_NAMES)}',
                           value=study)
     duration = duration_s if duration_s is not None else DURATION_S[study]
+    if study == 'sea_state' and base.environment is None:
+        raise ConfigError('--scenario', 'the sea_state study needs a scenario with an '
+                          'environment: section (e.g. config/sea_state_moderate.yaml)',
+                          value=base.source)
     out = base.with_overrides(duration_s=duration, feedforward=False)
     if out.ss_start_s >= out.duration_s:
         raise ConfigError('--duration', f'must exceed the steady-state start '
@@ -154,6 +168,79 @@ def bound_variants(base: Scenario, out: Path) -> list[Variant]:
     """The recorded run whose leader the bound study re-estimates (sign-law TSMO (19))."""
     return [Variant('tsmo_sign_base', base.with_overrides(observer='tsmo_sign'),
                     out / 'tsmo_sign_base', {'observer': 'tsmo_sign'})]
+
+
+def with_sea_state(scenario: Scenario, preset: str) -> Scenario:
+    """``scenario`` in the sea-state preset (its seed and scaling kept; overrides dropped)."""
+    from vessel_formation.scenario import scenario_from_config
+
+    cfg = scenario.to_config()
+    env = scenario.environment
+    cfg['environment'] = {'preset': preset, 'seed': env.seed,
+                          'froude_scaling': env.froude_scaling}
+    return scenario_from_config(cfg, source=scenario.source)
+
+
+def sea_state_variants(base: Scenario, out: Path) -> list[Variant]:
+    """Every observer gain set x feed-forward off/on x sea state x velocity noise."""
+    out_list = []
+    for sea in SEA_STATES:
+        sc_sea = with_sea_state(base, sea)
+        for m, gset, gains in SEA_OBSERVERS:
+            for ff in (False, True):
+                for sigma in SEA_NOISE_LEVELS:
+                    label = f'{sea}_{m}_{gset}_{"ff" if ff else "noff"}_s{sigma:.0e}'
+                    sc = with_noise(sc_sea.with_overrides(observer=m, gains=dict(gains),
+                                                          feedforward=ff), sigma)
+                    out_list.append(Variant(label, sc, out / label, {
+                        'sea_state': sea, 'observer': m, 'gain_set': gset,
+                        'gains': dict(gains), 'feedforward': ff, 'sigma': float(sigma)}))
+    return out_list
+
+
+def saturation_fraction(run: RunBag, scenario: Scenario) -> float | None:
+    """Fraction of steps in which the allocation of any vessel saturated (re-allocating the
+    recorded commands with each vessel's layout: the allocation is a function of the command
+    alone), None without actuators."""
+    from vessel_formation.actuators import Allocator
+
+    if scenario.actuators is None:
+        return None
+    any_sat = None
+    for name in scenario.actuators.vessels:
+        alloc = Allocator(scenario.vessels[name].model.thrusters)
+        tau = run.tracks[name].tau[:-1]                # the last command is never applied
+        sat = np.array([alloc.allocate(t)[1] for t in tau])
+        any_sat = sat if any_sat is None else (any_sat | sat)
+    return float(np.mean(any_sat)) if any_sat is not None else None
+
+
+def sea_state_result(variants: Sequence[Variant], reports: Sequence[Mapping[str, Any]],
+                     runs: Sequence[RunBag]) -> dict[str, Any]:
+    """Rows: condition, observer, worst-vessel rms_ss of e against the truth and against the
+    effective disturbance [N], rms_ss(tau_d) [N], formation error [m], saturation fraction."""
+    rows = []
+    for v, rep, run in zip(variants, reports, runs):
+        sc = v.scenario
+        est = {n: e['rms_ss'] for n, e in rep['vessels'].items()}
+        eff = {n: (e.get('vs_effective') or {}).get('rms_ss') for n, e in rep['vessels'].items()}
+        dist = {n: disturbance_rms_ss(t, sc.ss_start_s) for n, t in run.tracks.items()}
+        form = rep['formation']
+        path = leader_path_error(run, sc)
+        ss = _steady(run.tracks[sc.graph.leader], sc.ss_start_s)
+        rows.append({**v.fields, 'bag': str(v.bag), 'rms_ss': est, 'rms_ss_effective': eff,
+                     'disturbance_rms_ss': dist,
+                     'est_rms_ss_worst': _worst(est), 'eff_rms_ss_worst': _worst(eff),
+                     'ratio_worst': useful_ratio(est, dist),
+                     'formation_rms_ss_m_worst': form['rms_ss_m_worst'] if form else None,
+                     'leader_path_rms_ss_m': rms(path[ss]),
+                     'saturation_fraction': saturation_fraction(run, sc)})
+    return {'rows': rows, 'sea_states': list(SEA_STATES), 'noise_levels': list(SEA_NOISE_LEVELS)}
+
+
+def _worst(values: Mapping[str, float | None]) -> float | None:
+    vals = list(values.values())
+    return None if not vals or any(x is None for x in vals) else float(max(vals))
 
 
 # ---------------------------------------------------------------------------- metrics
@@ -446,6 +533,26 @@ def search_table(searches: Sequence[Mapping[str, Any]]) -> list[str]:
         lines.append(f"| {s['sigma']:g} | {s['method']} | {_gains_text(best['gains'])} | "
                      f"{best['worst_ratio']:.3g} | {'yes' if best['useful'] else 'no'} | "
                      f"{n_useful} of {len(s['candidates'])} |")
+    return lines
+
+
+def sea_state_table(result: Mapping[str, Any]) -> list[str]:
+    """Markdown: one row per run of the sea_state study."""
+    lines = ['| sea | observer | gains | ff | sigma | rms_ss(e) vs truth [N] | '
+             'vs effective [N] | rms_ss(e)/rms_ss(tau_d) | formation rms_ss [m] | '
+             'leader path rms_ss [m] | saturated |',
+             '|---|---|---|---|---|---|---|---|---|---|---|']
+    for r in result['rows']:
+        sat = r['saturation_fraction']
+        ratio = r['ratio_worst']
+        form = r['formation_rms_ss_m_worst']
+        lines.append(f"| {r['sea_state']} | {r['observer']} | {r['gain_set']} | "
+                     f"{'on' if r['feedforward'] else 'off'} | {r['sigma']:g} | "
+                     f"{fmt_e(r['est_rms_ss_worst'])} | {fmt_e(r['eff_rms_ss_worst'])} | "
+                     f"{'-' if ratio is None else f'{ratio:.3g}'} | "
+                     f"{'-' if form is None else f'{form:.3f}'} | "
+                     f"{r['leader_path_rms_ss_m']:.3f} | "
+                     f"{'-' if sat is None else f'{100 * sat:.0f} %'} |")
     return lines
 
 

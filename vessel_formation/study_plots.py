@@ -222,3 +222,96 @@ def plot_bound(path: Path, result: Mapping[str, Any]) -> None:
                  f"(M of the leader), Π(0) = {result['Pi0']}")
     fig.tight_layout()
     _save(fig, path)
+
+
+def plot_sea_overview(path: Path, run: RunBag, scenario: Any, vessel: str,
+                      title: str) -> None:
+    """One vessel at sea: wave elevation at its origin [m], the loads (lumped truth per axis),
+    and the estimate against the truth and the effective disturbance."""
+    from vessel_formation.environment import froude_scaled, wave_elevation
+
+    track = run.tracks[vessel]
+    t = _seconds(track.stamp_ns)
+    env = scenario.environment
+    hull = scenario.vessels[vessel].model.hull
+    state = env.vessels[vessel]
+    if env.froude_scaling:
+        state = froude_scaled(state, hull.scale)
+    fig, axs = _new_figure(2, 2)
+    ax = axs[0, 0]
+    if state.waves is not None:
+        ax.plot(t, wave_elevation(state.waves, env.seed, t, vessel), color='tab:blue', lw=0.8)
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel('wave elevation [m] (model scale)')
+    ax.set_title(f'{vessel}: JONSWAP sea at the vessel', fontsize=10)
+    eff = None
+    if track.tau_applied is not None:
+        eff = track.tau_d + track.tau_applied - track.tau
+    for k, (ax, axis, unit) in enumerate(zip((axs[0, 1], axs[1, 0], axs[1, 1]),
+                                             ('surge', 'sway', 'yaw'), ('N', 'N', 'N m'))):
+        ax.plot(t, track.tau_d[:, k], color='black', lw=1.2, label=r'truth $\tau_d$ (lumped)')
+        if eff is not None:
+            ax.plot(t, eff[:, k], color='tab:orange', lw=0.8,
+                    label=r'effective $\tau_d + \tau_{applied} - \tau$')
+        ax.plot(t, track.tau_hat[:, k], color='tab:red', lw=0.8, ls='--',
+                label=r'estimate $\hat\tau$')
+        ax.set_xlabel('t [s]')
+        ax.set_ylabel(f'{axis} [{unit}]')
+        ax.legend(fontsize=7)
+    for ax in axs.ravel():
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_sea_state(path: Path, result: Mapping[str, Any]) -> None:
+    """Across conditions: worst-vessel rms_ss of e against the truth (left), the formation
+    error (middle) and the saturated fraction (right), sigma = 0 solid and 1e-3 dashed, no
+    feed-forward for the estimation panel and both for the formation panel."""
+    rows = result['rows']
+    seas = result['sea_states']
+    x = np.arange(len(seas))
+    keys = list(dict.fromkeys((r['observer'], r['gain_set']) for r in rows))
+    fig, axs = _new_figure(1, 3)
+    for j, (m, g) in enumerate(keys):
+        c = OBSERVER_COLOURS.get(m)
+        mk = MARKERS[j % len(MARKERS)]
+        for sigma, ls in zip(result['noise_levels'], ('-', '--')):
+            def pick(ff: bool, field: str, m: str = m, g: str = g,
+                     sigma: float = sigma) -> np.ndarray:
+                vals = []
+                for sea in seas:
+                    r = next(r for r in rows if r['sea_state'] == sea and r['observer'] == m
+                             and r['gain_set'] == g and r['feedforward'] == ff
+                             and r['sigma'] == sigma)
+                    vals.append(np.nan if r[field] is None else r[field])
+                return np.array(vals)
+            lab = f'{OBSERVER_LABELS.get(m, m)} {g}, σ={sigma:g}'
+            axs[0, 0].plot(x, pick(False, 'est_rms_ss_worst'), ls, marker=mk, color=c,
+                           alpha=0.5 if g != 'paper' and g != 'default' else 1.0, label=lab)
+            axs[0, 1].plot(x, pick(True, 'formation_rms_ss_m_worst'), ls, marker=mk, color=c,
+                           alpha=0.5 if g != 'paper' and g != 'default' else 1.0, label=lab)
+            axs[0, 2].plot(x, pick(True, 'saturation_fraction'), ls, marker=mk, color=c,
+                           alpha=0.5 if g != 'paper' and g != 'default' else 1.0, label=lab)
+    no_ff = [r['formation_rms_ss_m_worst'] for r in rows if not r['feedforward']
+             and r['sigma'] == 0.0 and r['observer'] == 'tsmo' and r['gain_set'] == 'paper']
+    axs[0, 1].plot(x, [np.nan if v is None else v for v in no_ff], ':', color='grey', lw=2,
+                   label='no feed-forward (TSMO paper, σ=0)')
+    titles = ('estimation: worst rms_ss(e) vs truth [N], no ff',
+              'formation: worst follower rms_ss [m], with ff', 'saturated steps, with ff')
+    for ax, ttl in zip(axs[0], titles):
+        ax.set_xticks(x, seas)
+        ax.set_xlabel('sea state')
+        ax.set_title(ttl, fontsize=9)
+        ax.grid(True, which='both', alpha=0.3)
+    axs[0, 0].set_yscale('log')
+    axs[0, 0].set_ylabel('N')
+    axs[0, 1].set_yscale('log')
+    axs[0, 1].set_ylabel('m')
+    axs[0, 2].set_ylabel('fraction of steps')
+    axs[0, 0].legend(fontsize=6)
+    fig.suptitle('Observers at sea: calm / moderate / rough, velocity noise σ = 0 (solid) and '
+                 '1e-3 (dashed)', fontsize=11)
+    fig.tight_layout()
+    _save(fig, path)

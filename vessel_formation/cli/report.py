@@ -53,6 +53,14 @@ def format_table(report: dict[str, Any]) -> str:
                      f"{format_metric(v['rms_all'], 'e'):>12}"
                      f"{format_metric(v['rms_ss'], 'e'):>12}"
                      f"{format_metric(v['max_ss'], 'e'):>12}")
+        eff = v.get('vs_effective')
+        if eff:                        # at sea with thrusters: against truth + applied - cmd
+            lines.append(f"{'  vs effective (truth + applied - commanded)':<44}"
+                         f"{format_metric(eff['t_s'], 's'):>10}"
+                         f"{format_metric(eff['t_s_paper'], 's'):>13}"
+                         f"{format_metric(eff['rms_all'], 'e'):>12}"
+                         f"{format_metric(eff['rms_ss'], 'e'):>12}"
+                         f"{format_metric(eff['max_ss'], 'e'):>12}")
     form = report.get('formation')
     if form:
         lines.append(f"formation (leader {form['leader']}): slot error per follower, steady "

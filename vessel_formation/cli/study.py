@@ -129,8 +129,36 @@ def study_bound(ctx: _Ctx) -> dict[str, Any]:
     return result
 
 
+def default_sea_scenario() -> Path:
+    """The installed config/sea_state_moderate.yaml (the sea_state study's default base)."""
+    return default_scenario().parent / 'sea_state_moderate.yaml'
+
+
+def study_sea_state(ctx: _Ctx) -> dict[str, Any]:
+    """Observers x feed-forward x sea state x velocity noise, at sea with thrusters."""
+    given = ctx.args.scenario is not None and ctx.base.environment is not None
+    sea = ctx.base if given else load_scenario(default_sea_scenario())
+    base = st.study_base(sea, 'sea_state', ctx.args.duration)
+    variants = st.sea_state_variants(base, ctx.out / 'sea_state')
+    reports = ctx.run('sea_state', variants)
+    runs = [read_run_bag(v.bag) for v in variants]
+    result = {**_meta(ctx, base), 'scenario': sea.source,
+              **st.sea_state_result(variants, reports, runs)}
+    from vessel_formation.study_plots import plot_sea_overview, plot_sea_state
+    plot_sea_state(ctx.out / 'figures' / 'sea_state.png', result)
+    for i, v in enumerate(variants):
+        f = v.fields
+        if (f['sea_state'] == 'moderate' and f['observer'] == 'tsmo' and f['gain_set'] == 'paper'
+                and not f['feedforward'] and f['sigma'] == 0.0):
+            plot_sea_overview(ctx.out / 'figures' / 'sea_state_overview.png', runs[i],
+                              v.scenario, base.graph.leader,
+                              f'{v.label}: the leader at sea (TSMO, paper gains, commanded '
+                              'wrench)')
+    return result
+
+
 STUDIES = {'feedforward': study_feedforward, 'sample_rate': study_sample_rate,
-           'noise': study_noise, 'bound': study_bound}
+           'noise': study_noise, 'bound': study_bound, 'sea_state': study_sea_state}
 
 
 # ---------------------------------------------------------------------------- report
@@ -192,6 +220,14 @@ def section(name: str, r: dict[str, Any]) -> list[str]:
                 "paper's ke2 re-run from Π(0) on the recorded leader (its odometry and "
                 f"wrench, {r['rate_hz_recorded']:g} Hz, disturbance (44)).", '',
                 *st.bound_table(r), '', fig, '']
+    if name == 'sea_state':
+        return ['## At sea: current, wind, waves and thrusters', '',
+                _runs_line(r) + ' Sea states are the presets of docs/sea_state.md, '
+                'Froude-scaled; thrusters on every vessel, the observer fed the commanded '
+                'wrench. Worst vessel per column; "vs effective": against truth + applied - '
+                'commanded; "saturated": steps in which any vessel\'s allocation clipped.', '',
+                *st.sea_state_table(r), '', fig,
+                '![sea state overview](figures/sea_state_overview.png)', '']
     raise ConfigError('study', 'unknown study', value=name)
 
 
