@@ -21,7 +21,7 @@ import numpy as np
 
 from vessel_formation.bag import RunBag
 from vessel_formation.metrics import formation_errors
-from vessel_formation.plots import _new_figure, _save, plt  # noqa: F401 (Agg set there)
+from vessel_formation.plots import _new_figure, _save, _seconds, plt  # noqa: F401 (Agg)
 
 OBSERVER_COLOURS = {'tsmo': 'tab:red', 'nonlinear': 'tab:blue', 'ftdo': 'tab:green',
                     'ecdo': 'tab:purple', 'tsmo_sign': 'tab:orange'}
