@@ -10,7 +10,8 @@ import pytest
 import yaml
 
 from vessel_formation.dynamics import rk4_step, rk4_step_env
-from vessel_formation.environment import (GUST_BAND_HZ, RHO_AIR, CurrentSpec, SeaState,
+from vessel_formation.environment import (GUST_BAND_HZ, RHO_AIR, CurrentSpec, GustSpectrum,
+                                          SeaState,
                                           VesselEnvironment, WaveSpec, WindSpec,
                                           environment_from_config, froude_scaled, harris_gust,
                                           jonswap, norsok_gust, wave_elevation, wind_load)
@@ -104,6 +105,28 @@ def test_wind_load_equals_hand_computed_coefficients(from_deg: float) -> None:
     assert np.dot([X, Y], downwind) >= 0.0
 
 
+def test_simulator_wind_and_drift_equal_the_reference_formulas() -> None:
+    """The flat per-stage code (VesselEnvironment.loads) gives wind_load()'s numbers, and the
+    drift is along the mean wave direction."""
+    m = PRESETS['cybership2']
+    env = VesselEnvironment(m, m.hull, SeaState(wind=WindSpec(3.0, 200.0,
+                                                              gusts=GustSpectrum.NONE)),
+                            seed=0, vessel='v', period_s=0.01)
+    rng = np.random.default_rng(2)
+    for _ in range(100):
+        psi, u, v, r = rng.uniform(-4, 4), *rng.normal(0, 0.5, 3)
+        X, Y, N, *_ = env.loads(0.0, psi, u, v, r)
+        np.testing.assert_allclose((X, Y, N),
+                                   wind_load(u, v, psi, 3.0, math.radians(200.0), m.hull),
+                                   rtol=1e-12, atol=1e-14)
+    waves = VesselEnvironment(m, m.hull, SeaState(waves=WaveSpec(0.03, 1.0,
+                                                                 direction_deg=90.0)),
+                              seed=0, vessel='v', period_s=0.01)
+    dx, dy = waves._drift
+    assert dx > 0 and dy > 0
+    assert waves.loads.__doc__
+
+
 def test_wind_uses_relative_velocity() -> None:
     hull = PRESETS['otter'].hull
     # moving at the wind's own velocity: no relative wind, no load
@@ -146,8 +169,8 @@ def sea_env(h: float) -> tuple[object, VesselEnvironment]:
 
 
 def test_lumped_truth_is_what_the_simulator_applies() -> None:
-    """At random states and sample times, M accel + n(nu) - tau = lumped exactly (to
-    rounding): the published truth is the generalised force the simulator integrates."""
+    """At random states and sample times, M accel + n(nu) - tau = lumped (to rounding): the
+    published truth is the generalised force the simulator applies at the sample."""
     m, env = sea_env(0.01)
     rng = np.random.default_rng(5)
     for _ in range(200):
@@ -156,7 +179,7 @@ def test_lumped_truth_is_what_the_simulator_applies() -> None:
         psi = float(rng.uniform(-4, 4))
         nu = rng.normal(0.0, 0.2, 3)
         tau = rng.normal(0.0, 2.0, 3)
-        env.begin(t)
+        env.begin(t, psi, *nu)                       # the interval starting at this state
         acc = np.array(env.accel(t, psi, *nu, *tau))
         lhs = m.M @ acc + m.n(nu) - tau
         np.testing.assert_allclose(lhs, env.lumped(t, psi, nu), rtol=1e-9, atol=1e-11)

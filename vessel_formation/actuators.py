@@ -219,32 +219,47 @@ class Allocator:
 
 
 class ThrusterBank:
-    """The thrusters' state: first-order lag and rate limit per force variable."""
+    """The thrusters' state: first-order lag and rate limit per force variable.
+
+    The per-step work is written in plain floats (it runs at every sample of every vessel);
+    the allocation's saturated branch uses :class:`Allocator`'s numpy code."""
 
     def __init__(self, layout: ThrusterLayout, period_s: float) -> None:
         var = layout.variables()
         self.layout = layout
         self.allocator = Allocator(layout)
         self.h = period_s
-        self.decay = np.array([math.exp(-period_s / v[7]) for v in var])
-        self.max_step = np.array([v[8] * period_s for v in var])
-        self.f = np.zeros(len(var))
+        self.decay = [math.exp(-period_s / v[7]) for v in var]
+        self.max_step = [v[8] * period_s for v in var]
+        self.f = [0.0] * len(var)
+        self._p = [tuple(row) for row in self.allocator._p(self.allocator._all).tolist()]
+        self._lower = self.allocator.lower.tolist()
+        self._upper = self.allocator.upper.tolist()
+        self._b = [tuple(row) for row in self.allocator.B.tolist()]
         self.saturated_steps = 0
         self.steps = 0
 
     def step(self, tau_cmd: Any) -> tuple[np.ndarray, bool]:
         """Allocate the command, advance the thrusters one interval; returns the applied
         wrench [N, N, N m] held over that interval and whether allocation saturated."""
-        f_cmd, sat = self.allocator.allocate(tau_cmd)
-        target = f_cmd + (self.f - f_cmd) * self.decay
-        self.f = self.f + np.clip(target - self.f, -self.max_step, self.max_step)
+        t1, t2, t3 = (float(x) for x in tau_cmd)
+        cmd = [a * t1 + b * t2 + c * t3 for a, b, c in self._p]     # pseudo-inverse
+        sat = False
+        if any(x < lo or x > hi for x, lo, hi in zip(cmd, self._lower, self._upper)):
+            arr, sat = self.allocator.allocate(np.array([t1, t2, t3]))
+            cmd = arr.tolist()
+        f = self.f
+        for i, (c, dec, mx) in enumerate(zip(cmd, self.decay, self.max_step)):
+            step = c + (f[i] - c) * dec - f[i]
+            f[i] += mx if step > mx else (-mx if step < -mx else step)
         self.steps += 1
         self.saturated_steps += int(sat)
-        return self.allocator.B @ self.f, sat
+        return self.wrench(), sat
 
     def wrench(self) -> np.ndarray:
         """The wrench of the thrust reached [N, N, N m]."""
-        return self.allocator.B @ self.f
+        f = self.f
+        return np.array([sum(b * x for b, x in zip(row, f)) for row in self._b])
 
 
 class ObserverInput(str, Enum):

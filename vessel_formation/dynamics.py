@@ -147,8 +147,9 @@ def rk4_step_env(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau:
 
     ``env`` is a :class:`~vessel_formation.environment.VesselEnvironment`: its
     ``accel(t, psi, u, v, r, f1, f2, f3)`` replaces ``M^-1 (f - n(nu))`` at every stage (wind,
-    waves and the relative-velocity damping and Coriolis terms of the current), ``begin(t)``
-    prepares the sample interval. Same stage times, wrench hold and update as rk4_step.
+    waves and the relative-velocity damping and Coriolis terms of the current),
+    ``begin(t, psi, u, v, r)`` prepares the sample interval from its starting state. Same stage
+    times, wrench hold and update as rk4_step.
     """
     x, y, psi = _vec3(eta, 'eta')
     u, v, r = _vec3(nu, 'nu')
@@ -157,7 +158,7 @@ def rk4_step_env(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau:
     hs = float(h) / int(substeps)
     half = 0.5 * hs
     sixth = hs / 6.0
-    env.begin(t0)
+    env.begin(t0, psi, u, v, r)
     accel = env.accel
 
     def wrench(time: float) -> tuple[float, float, float]:

@@ -1,7 +1,10 @@
 """Sea state: ocean current, wind and waves acting on a 3-DOF vessel (ROS-free core).
 
 Every vessel of a scenario with an ``environment:`` section gets a :class:`VesselEnvironment`
-that the simulator calls inside its RK4 stages (:func:`dynamics.rk4_step_env`). The physics,
+that the simulator calls inside its RK4 stages (:func:`dynamics.rk4_step_env`): the current's
+relative velocity at every stage; wind and wave loads evaluated at the two ends of each sample
+interval with the state at its start (frozen over one interval, h = 10 ms at 100 Hz: a
+simplification for cost) and interpolated linearly in time. The physics,
 with the sources and the simplifications (see ``docs/sea_state.md`` for the full text):
 
 Current (Fossen 2021, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed.,
@@ -506,11 +509,12 @@ def wave_elevation(spec: WaveSpec, seed: int, t: np.ndarray, vessel: str = '') -
 class VesselEnvironment:
     """Current, wind and waves acting on one vessel over a run's sample grid.
 
-    Time-only quantities (current velocity, wind speed, the six wave-load series) are
-    computed at the sample times t_k = k h and interpolated linearly inside a sample interval;
-    the state-dependent parts (relative velocity, relative angles) are evaluated at every RK4
-    stage. :meth:`accel` is the right-hand side the simulator integrates, :meth:`lumped` the
-    disturbance it publishes as truth.
+    Time-only quantities (current speed, wind speed, the six wave-load series) are computed at
+    the sample times t_k = k h; :meth:`begin` turns them into wind and wave loads at both ends
+    of the interval with the state at its start, interpolated linearly in time inside it; the
+    current's relative velocity is evaluated at every RK4 stage. :meth:`accel` is the
+    right-hand side the simulator integrates, :meth:`lumped` the disturbance it publishes as
+    truth (at a sample: exactly the force applied from there).
     """
 
     def __init__(self, model: Any, hull: HullParticulars, state: SeaState, *, seed: int,
@@ -535,6 +539,11 @@ class VesselEnvironment:
         self.wind = wind
         if wind is not None:
             self._beta_w = math.radians(wind.direction_deg)
+            self._cw, self._sw = math.cos(self._beta_w), math.sin(self._beta_w)
+            half = 0.5 * RHO_AIR
+            self._wind_k = (-half * hull.cx * hull.area_frontal_m2,
+                            -half * hull.cy * hull.area_lateral_m2,
+                            -2.0 * half * hull.cn * hull.area_lateral_m2 * hull.length_m)
             self._gust = None
             if wind.gusts is not GustSpectrum.NONE:
                 sv = math.sqrt(scale)
@@ -564,6 +573,7 @@ class VesselEnvironment:
                 _Components(omega, (mag[2] * amp * c2)[None, :], phase + arg[2]),
             ]
             self._beta0 = math.radians(waves.direction_deg)
+            self._cb0, self._sb0 = math.cos(self._beta0), math.sin(self._beta0)
             k = omega ** 2 / G
             refl = 1.0 - np.exp(-2.0 * k * hull.draft_m)
             a2 = float(np.sum(amp ** 2 * refl)) if waves.drift else 0.0
@@ -572,8 +582,11 @@ class VesselEnvironment:
         self._chunk_k0 = -1
         self._chunk: np.ndarray | None = None
         self._k = -1
-        self._lo: tuple[float, ...] = ()
-        self._hi: tuple[float, ...] = ()
+        self._g = [0.0] * 10
+        self._last_key: tuple[Any, ...] | None = None
+        self._last_loads = (0.0, 0.0, 0.0)
+        #: the right-hand side the simulator integrates (see _make_accel)
+        self.accel = self._make_accel()
 
     # ---- time-only series on the grid: [Vc, Vw, Ax, Bx, Ay, By, An, Bn]
     def _gm_speed(self, k: int) -> float:
@@ -590,8 +603,9 @@ class VesselEnvironment:
             t = (k0 + np.arange(CHUNK)) * self.h
             cols = [np.zeros(CHUNK), np.zeros(CHUNK)]
             if self.wind is not None:
-                cols[1] = self.wind.speed_m_s + (self._gust.series(t)[:, 0]
-                                                 if self._gust is not None else 0.0)
+                cols[1] = np.full(CHUNK, self.wind.speed_m_s)
+                if self._gust is not None:
+                    cols[1] = cols[1] + self._gust.series(t)[:, 0]
             if self.waves is not None:
                 cols += [c.series(t)[:, 0] for c in self._waves6]
             else:
@@ -604,29 +618,64 @@ class VesselEnvironment:
                       else self.current.speed_m_s)
         return tuple(row)
 
-    def begin(self, t0_s: float) -> None:
-        """Prepare the sample interval starting at t0 (its end values are interpolated to)."""
+    def _wind_waves(self, row: tuple[float, ...], c: float, s: float, u: float, v: float
+                    ) -> tuple[float, float, float]:
+        """Wind and wave loads (X, Y, N) [N, N, N m] from the time-only values ``row`` of a
+        sample, at heading (cos psi, sin psi) and body velocity (u, v)."""
+        X = Y = N = 0.0
+        if self.wind is not None:
+            # wind_load() without trigonometry: q C_X A_F = -(rho_a/2) cx A_F V_rw u_rw, ...
+            vw = row[1]
+            urw = u - vw * (self._cw * c + self._sw * s)
+            vrw = v - vw * (self._sw * c - self._cw * s)
+            vr2 = urw * urw + vrw * vrw
+            if vr2 > 0.0:
+                vrel = math.sqrt(vr2)
+                kx, ky, kn = self._wind_k
+                X = kx * vrel * urw
+                Y = ky * vrel * vrw
+                N = kn * urw * vrw
+        if self.waves is not None:
+            # sum_d cos(b_d - psi) Sx_d = cos psi Ax + sin psi Bx, etc.
+            X += c * row[2] + s * row[3]
+            Y += c * row[4] - s * row[5]
+            N += (c * c - s * s) * row[6] - 2.0 * s * c * row[7]
+            dx, dy = self._drift
+            if dx or dy:
+                cb = self._cb0 * c + self._sb0 * s          # cos(beta0 - psi)
+                sb = self._sb0 * c - self._cb0 * s          # sin(beta0 - psi)
+                X += dx * cb * abs(cb)
+                Y += dy * sb * abs(sb)
+        return X, Y, N
+
+    def begin(self, t0_s: float, psi: float, u: float, v: float, r: float) -> None:
+        """Prepare the sample interval [t0, t0 + h] from the state at t0: the wind and wave
+        loads at both ends with that state (frozen over the interval, linear in time between
+        them) and the current speed at both ends."""
         k = round(t0_s / self.h)
-        if k != self._k:
-            self._k = k
-            self._t0 = k * self.h
-            self._lo = self._grid(k)
-            self._hi = self._grid(k + 1)
+        lo, hi = self._grid(k), self._grid(k + 1)
+        c, s = math.cos(psi), math.sin(psi)
+        key = (k, psi, u, v)
+        if self._last_key == key:                # lumped() just evaluated this sample
+            x0, y0, n0 = self._last_loads
+        else:
+            x0, y0, n0 = self._wind_waves(lo, c, s, u, v)
+        x1, y1, n1 = self._wind_waves(hi, c, s, u, v)
+        self._g[:] = (k * self.h, 1.0 / self.h, x0, y0, n0, x1 - x0, y1 - y0, n1 - n0,
+                      lo[0], hi[0] - lo[0])
 
-    def _at(self, t: float) -> list[float]:
-        s = (t - self._t0) / self.h
-        return [a + s * (b - a) for a, b in zip(self._lo, self._hi)]
-
-    # ---- the force
     def loads(self, t: float, psi: float, u: float, v: float, r: float
               ) -> tuple[float, float, float, float, float, float, float]:
-        """(X, Y, N) of wind and waves, the relative velocity (u_r, v_r) and nu_c_dot (u, v)
-        at time t inside the current interval (call :meth:`begin` first)."""
-        vc, vw, ax, bx, ay, by, an, bn = self._at(t)
+        """At a sample time t: (X, Y, N) of wind and waves, the relative velocity (u_r, v_r)
+        and nu_c_dot (u, v) at the state (psi, u, v, r)."""
+        k = round(t / self.h)
+        row = self._grid(k)
         c, s = math.cos(psi), math.sin(psi)
-        X = Y = N = 0.0
+        X, Y, N = self._wind_waves(row, c, s, u, v)
+        self._last_key, self._last_loads = (k, psi, u, v), (X, Y, N)
         ur, vr, ucd, vcd = u, v, 0.0, 0.0
         if self.current is not None:
+            vc = row[0]
             # world current (vc cos b, vc sin b) in the body frame: R(psi)^T V_c
             uc = vc * (self._cc * c + self._sc * s)
             vcb = vc * (self._sc * c - self._cc * s)
@@ -635,34 +684,41 @@ class VesselEnvironment:
             # of a slowly varying current is neglected (Fossen's V_c_dot ~ 0: a Gauss-Markov
             # path has no derivative, its increments would act as white-noise forces)
             ucd, vcd = r * vcb, -r * uc
-        if self.wind is not None:
-            X, Y, N = wind_load(u, v, psi, vw, self._beta_w, self.hull)
-        if self.waves is not None:
-            c2, s2 = c * c - s * s, 2.0 * s * c
-            # sum_d cos(b_d - psi) Sx_d = cos psi Ax + sin psi Bx, etc.
-            X += c * ax + s * bx
-            Y += c * ay - s * by
-            N += c2 * an - s2 * bn
-            if self._drift[0] or self._drift[1]:
-                cb = math.cos(self._beta0 - psi)
-                sb = math.sin(self._beta0 - psi)
-                X += self._drift[0] * cb * abs(cb)
-                Y += self._drift[1] * sb * abs(sb)
         return X, Y, N, ur, vr, ucd, vcd
 
-    def accel(self, t: float, psi: float, u: float, v: float, r: float, f1: float, f2: float,
-              f3: float) -> tuple[float, float, float]:
-        """nu_dot = M^-1 (f + tau_wind + tau_wave - n(nu_r)) + nu_c_dot (the relative-velocity
-        model written for the ground-fixed nu the simulator integrates)."""
-        X, Y, N, ur, vr, ucd, vcd = self.loads(t, psi, u, v, r)
-        a1, a2, a3 = self.model.nu_dot_floats(ur, vr, r, f1 + X, f2 + Y, f3 + N)
-        return a1 + ucd, a2 + vcd, a3
+    def _make_accel(self) -> Any:
+        """The per-stage right-hand side as a closure over plain floats (it runs 4 x substeps
+        times per sample): wind and wave loads interpolated in time as :meth:`begin` set
+        them, the current's relative velocity at the stage's own heading and velocity, then
+        the model's acceleration of nu_r. At the interval's start it is exactly the force
+        :meth:`lumped` reports (test_environment checks it)."""
+        g = self._g                  # [t0, 1/h, X0, Y0, N0, dX, dY, dN, Vc0, dVc], begin()
+        nu_dot = self.model.nu_dot_floats
+        cos, sin = math.cos, math.sin
+        has_c = self.current is not None
+        cc, sc = (self._cc, self._sc) if has_c else (0.0, 0.0)
+
+        def accel(t: float, psi: float, u: float, v: float, r: float, f1: float, f2: float,
+                  f3: float) -> tuple[float, float, float]:
+            f = (t - g[0]) * g[1]
+            f1 += g[2] + f * g[5]
+            f2 += g[3] + f * g[6]
+            f3 += g[4] + f * g[7]
+            if not has_c:
+                return nu_dot(u, v, r, f1, f2, f3)
+            c = cos(psi)
+            s = sin(psi)
+            vc = g[8] + f * g[9]
+            uc = vc * (cc * c + sc * s)
+            vcb = vc * (sc * c - cc * s)
+            a1, a2, a3 = nu_dot(u - uc, v - vcb, r, f1, f2, f3)
+            return a1 + r * vcb, a2 - r * uc, a3
+        return accel
 
     def lumped(self, t: float, psi: float, nu: Any) -> np.ndarray:
         """The environment's disturbance in the observer's model form at a sample:
         ``tau_d = tau_wind + tau_wave + M nu_c_dot + n(nu) - n(nu_r)`` [N, N, N m]."""
         u, v, r = (float(x) for x in nu)
-        self.begin(t)
         X, Y, N, ur, vr, ucd, vcd = self.loads(t, psi, u, v, r)
         m = self._m
         n1, n2, n3 = self.model.n_floats(u, v, r)
