@@ -72,7 +72,7 @@ def _vec3(value: Any, name: str) -> tuple[float, float, float]:
 
 
 def rk4_step(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau: Any,
-             disturbance: DisturbanceFn | None, substeps: int = 1
+             disturbance: DisturbanceFn | None, substeps: int = 1, env: Any = None
              ) -> tuple[np.ndarray, np.ndarray]:
     """Advance eq. (4)-(5) from ``t`` to ``t + h`` [s] with classic RK4.
 
@@ -85,6 +85,9 @@ def rk4_step(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau: Any
       the RK4 stage times (it is continuous in time); ``None`` means no disturbance.
     - ``psi`` is NOT wrapped: heading stays continuous so that it can be differentiated and
       compared across steps; wrap with :func:`ssa` for display or messages.
+
+    - ``env`` (optional) is the sea state in the right-hand side, a
+      :class:`~vessel_formation.environment.VesselEnvironment` (see :func:`stage_accel`).
 
     Returns new arrays ``(eta_new, nu_new)``; the inputs are never mutated. Raises
     ``ValueError`` if ``h`` is not a finite positive number or ``substeps`` is not an
@@ -99,9 +102,17 @@ def rk4_step(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau: Any
         d1, d2, d3 = _vec3(disturbance(time), 'disturbance(t)')
         return t1 + d1, t2 + d2, t3 + d3
 
-    state = integrate(model.nu_dot_floats, (*_vec3(eta, 'eta'), *_vec3(nu, 'nu')), float(t),
-                      float(h), int(substeps), wrench)
+    state: State = (*_vec3(eta, 'eta'), *_vec3(nu, 'nu'))
+    state = integrate(stage_accel(model, env, float(t), state), state, float(t), float(h),
+                      int(substeps), wrench)
     return np.array(state[:3]), np.array(state[3:])
+
+
+def rk4_step_env(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau: Any,
+                 disturbance: DisturbanceFn | None, substeps: int, env: Any
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rk4_step` with the sea state ``env`` in the right-hand side."""
+    return rk4_step(model, eta, nu, t, h, tau, disturbance, substeps, env)
 
 
 def _check_step(h: Any, substeps: Any) -> None:
@@ -115,18 +126,30 @@ def _check_step(h: Any, substeps: Any) -> None:
 
 #: the vessel state as six floats (x, y, psi, u, v, r) [m, m, rad, m/s, m/s, rad/s]
 State = tuple[float, float, float, float, float, float]
-#: body acceleration M^-1 (f - n(nu)) of a model: (u, v, r, f1, f2, f3) -> (u', v', r')
-Accel = Callable[[float, float, float, float, float, float], tuple[float, float, float]]
+#: body acceleration at an RK4 stage: (t, psi, u, v, r, f1, f2, f3) -> (u', v', r'), with f
+#: the total body wrench; M^-1 (f - n(nu)) in calm water (VesselModel.nu_dot_stage)
+Accel = Callable[[float, float, float, float, float, float, float, float],
+                 tuple[float, float, float]]
 #: the total body wrench at a time [s]: (f1, f2, f3) [N, N, N*m]
 Wrench = Callable[[float], tuple[float, float, float]]
 
 
-def rhs(accel: Accel, psi: float, u: float, v: float, r: float, f1: float, f2: float,
-        f3: float) -> State:
-    """The right-hand side of eq. (4)-(5): (x', y', psi', u', v', r') for the total body
-    wrench (f1, f2, f3). The one place a further (state-dependent) force term belongs."""
+def stage_accel(model: VesselModel, env: Any, t0: float, state: State) -> Accel:
+    """The body acceleration to integrate over one sample interval from ``state`` at ``t0``:
+    the model's own in calm water (``env`` None), else the sea state's (current, wind and
+    waves; :meth:`VesselEnvironment.begin` prepares the interval from its starting state)."""
+    if env is None:
+        return model.nu_dot_stage
+    env.begin(t0, state[2], state[3], state[4], state[5])
+    return env.accel
+
+
+def rhs(accel: Accel, t: float, psi: float, u: float, v: float, r: float, f1: float,
+        f2: float, f3: float) -> State:
+    """The right-hand side of eq. (4)-(5) at time ``t`` [s]: (x', y', psi', u', v', r') for
+    the total body wrench (f1, f2, f3). State-dependent forces enter through ``accel``."""
     c, s = math.cos(psi), math.sin(psi)
-    du, dv, dr = accel(u, v, r, f1, f2, f3)
+    du, dv, dr = accel(t, psi, u, v, r, f1, f2, f3)
     return c * u - s * v, s * u + c * v, r, du, dv, dr
 
 
@@ -140,14 +163,17 @@ def integrate(accel: Accel, state: State, t0: float, h: float, substeps: int,
     sixth = hs / 6.0
     f_start = wrench(t0)
     for i in range(substeps):
-        f_mid = wrench(t0 + i * hs + half)
-        f_end = wrench(t0 + (i + 1) * hs)
-        kx1, ky1, kp1, ku1, kv1, kr1 = rhs(accel, psi, u, v, r, *f_start)
-        kx2, ky2, kp2, ku2, kv2, kr2 = rhs(accel, psi + half * kp1, u + half * ku1,
+        ts = t0 + i * hs
+        tm = ts + half
+        te = t0 + (i + 1) * hs
+        f_mid = wrench(tm)
+        f_end = wrench(te)
+        kx1, ky1, kp1, ku1, kv1, kr1 = rhs(accel, ts, psi, u, v, r, *f_start)
+        kx2, ky2, kp2, ku2, kv2, kr2 = rhs(accel, tm, psi + half * kp1, u + half * ku1,
                                            v + half * kv1, r + half * kr1, *f_mid)
-        kx3, ky3, kp3, ku3, kv3, kr3 = rhs(accel, psi + half * kp2, u + half * ku2,
+        kx3, ky3, kp3, ku3, kv3, kr3 = rhs(accel, tm, psi + half * kp2, u + half * ku2,
                                            v + half * kv2, r + half * kr2, *f_mid)
-        kx4, ky4, kp4, ku4, kv4, kr4 = rhs(accel, psi + hs * kp3, u + hs * ku3,
+        kx4, ky4, kp4, ku4, kv4, kr4 = rhs(accel, te, psi + hs * kp3, u + hs * ku3,
                                            v + hs * kv3, r + hs * kr3, *f_end)
         x += sixth * (kx1 + 2.0 * kx2 + 2.0 * kx3 + kx4)
         y += sixth * (ky1 + 2.0 * ky2 + 2.0 * ky3 + ky4)
@@ -161,10 +187,12 @@ def integrate(accel: Accel, state: State, t0: float, h: float, substeps: int,
 
 def rk4_linear_disturbance(model: VesselModel, state: State, t0: float, h: float,
                            tau: tuple[float, float, float], d0: tuple[float, float, float],
-                           d1: tuple[float, float, float], substeps: int) -> State:
+                           d1: tuple[float, float, float], substeps: int,
+                           env: Any = None) -> State:
     """:func:`rk4_step` on floats for the simulator's inputs: ``tau`` held, tau_d linear
     from ``d0`` at t0 to ``d1`` at t0 + h (first-order hold) [N, N, N*m]; the same
-    arithmetic as ``rk4_step`` with ``disturbance(t) = d0 + (t - t0) (d1 - d0) / h``."""
+    arithmetic as ``rk4_step`` with ``disturbance(t) = d0 + (t - t0) (d1 - d0) / h``
+    (and the sea state ``env``, if any)."""
     _check_step(h, substeps)
     t1, t2, t3 = tau
     a1, a2, a3 = d0
@@ -174,4 +202,4 @@ def rk4_linear_disturbance(model: VesselModel, state: State, t0: float, h: float
         dt = time - t0
         return t1 + (a1 + dt * s1), t2 + (a2 + dt * s2), t3 + (a3 + dt * s3)
 
-    return integrate(model.nu_dot_floats, state, t0, h, substeps, wrench)
+    return integrate(stage_accel(model, env, t0, state), state, t0, h, substeps, wrench)

@@ -18,10 +18,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from vessel_formation.actuators import ThrusterBank
 from vessel_formation.control import FormationController
 from vessel_formation.dynamics import State, rk4_linear_disturbance
+from vessel_formation.environment import vessel_environment
 from vessel_formation.faults import VelocityNoise
-from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
+from vessel_formation.graph import (APPLIED_WRENCH, CONTROL_WRENCH, DISTURBANCE_ESTIMATE,
+                                    DISTURBANCE_PROFILE, DISTURBANCE_TRUE, ODOM)
 from vessel_formation.models import VesselModel
 from vessel_formation.observers import make_observer
 from vessel_formation.scenario import Scenario
@@ -37,10 +40,12 @@ class VesselSimulator:
     ``eta`` and ``nu`` are fresh arrays)."""
 
     def __init__(self, model: VesselModel, eta0: np.ndarray, nu0: np.ndarray,
-                 substeps: int) -> None:
+                 substeps: int, env: Any = None) -> None:
         self.model = model
         self.state: State = (*_floats3(eta0), *_floats3(nu0))
         self.substeps = substeps
+        #: the sea state (environment.VesselEnvironment) in the right-hand side; None: calm
+        self.env = env
 
     @property
     def eta(self) -> np.ndarray:
@@ -56,7 +61,7 @@ class VesselSimulator:
         """Integrate over [t0, t0 + h] with tau held and tau_d linear from tau_d0 to tau_d1."""
         self.state = rk4_linear_disturbance(self.model, self.state, t0_s, h_s, _floats3(tau),
                                             _floats3(tau_d0), _floats3(tau_d1),
-                                            self.substeps)
+                                            self.substeps, self.env)
 
 
 def _floats3(value: Any) -> tuple[float, float, float]:
@@ -208,6 +213,10 @@ class Engine:
     def output_key(self) -> Key:
         raise NotImplementedError
 
+    def output_keys(self) -> list[Key]:
+        """Every stream the engine publishes; the first is :meth:`output_key`."""
+        return [self.output_key()]
+
     def needed(self, k: int) -> list[tuple[Key, int]]:
         """The (input, stamp) pairs step ``k`` needs."""
         raise NotImplementedError
@@ -280,16 +289,33 @@ class SimEngine(Engine):
 
     def __init__(self, scenario: Scenario, vessel: str, *, realtime: bool = False) -> None:
         spec = scenario.vessels[vessel]
-        self.sim = VesselSimulator(spec.model, spec.eta0, spec.nu0, scenario.substeps)
+        # at sea (docs/sea_state.md): the injector's profile comes in on disturbance_profile
+        # and this engine publishes the lumped truth, and the thrusters' wrench if any
+        self.at_sea = scenario.at_sea
+        period_s = scenario.period_ns / 1e9
+        env = (vessel_environment(spec.model, spec.model.hull, scenario.environment, vessel,
+                                  period_s) if scenario.environment is not None else None)
+        self.thrusters = (ThrusterBank(spec.model.thrusters, period_s)
+                          if scenario.has_actuators(vessel) else None)
+        self.sim = VesselSimulator(spec.model, spec.eta0, spec.nu0, scenario.substeps, env)
         #: sensor noise on the published nu (faults.velocity_noise_std); None: exact
         self.noise = VelocityNoise(scenario.faults, vessel) if scenario.faults.noisy else None
+        self._dist_role = DISTURBANCE_PROFILE if self.at_sea else DISTURBANCE_TRUE
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
-        return [Key(self.vessel, CONTROL_WRENCH), Key(self.vessel, DISTURBANCE_TRUE)]
+        return [Key(self.vessel, CONTROL_WRENCH), Key(self.vessel, self._dist_role)]
 
     def output_key(self) -> Key:
         return Key(self.vessel, ODOM)
+
+    def output_keys(self) -> list[Key]:
+        keys = [Key(self.vessel, ODOM)]
+        if self.at_sea:
+            keys.append(Key(self.vessel, DISTURBANCE_TRUE))
+        if self.thrusters is not None:
+            keys.append(Key(self.vessel, APPLIED_WRENCH))
+        return keys
 
     def trigger(self) -> Key | None:
         return None                            # real time: the wall clock steps the vessel
@@ -298,8 +324,8 @@ class SimEngine(Engine):
         if k == 0:
             return []
         s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
-        return [(Key(self.vessel, CONTROL_WRENCH), s0), (Key(self.vessel, DISTURBANCE_TRUE), s0),
-                (Key(self.vessel, DISTURBANCE_TRUE), s1)]
+        return [(Key(self.vessel, CONTROL_WRENCH), s0), (Key(self.vessel, self._dist_role), s0),
+                (Key(self.vessel, self._dist_role), s1)]
 
     def _advance(self) -> list[Emission]:
         if self.realtime and self.k > 0:
@@ -315,9 +341,10 @@ class SimEngine(Engine):
         return out
 
     def _step(self, k: int) -> list[Emission]:
+        out: list[Emission] = []
         if k > 0:
             s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
-            dist = self.inboxes[Key(self.vessel, DISTURBANCE_TRUE)]
+            dist = self.inboxes[Key(self.vessel, self._dist_role)]
             ctrl = self.inboxes[Key(self.vessel, CONTROL_WRENCH)]
             if self.realtime:                  # zero-order hold of whatever has arrived
                 tau = self.applied_command(ctrl, s0)
@@ -328,10 +355,30 @@ class SimEngine(Engine):
                     inbox.drop_before(s0)
             else:
                 tau, d0, d1 = ctrl.get(s0), dist.get(s0), dist.get(s1)
+            if self.thrusters is not None:
+                tau, _ = self.thrusters.step(tau)
+                out.append(Emission(Key(self.vessel, APPLIED_WRENCH), s0, tau))
             t0 = stamp_to_s(s0)
             self.sim.advance(t0, stamp_to_s(s1) - t0, tau, d0, d1)
+        s = self.clock.stamp(k)
         nu = self.sim.nu.copy() if self.noise is None else self.noise(self.sim.nu)
-        return [Emission(self.output_key(), self.clock.stamp(k), (self.sim.eta.copy(), nu))]
+        out.append(Emission(self.output_key(), s, (self.sim.eta.copy(), nu)))
+        if self.at_sea:
+            out.append(Emission(Key(self.vessel, DISTURBANCE_TRUE), s, self.truth(s)))
+        if self.thrusters is not None and k == self.clock.n_steps:
+            # the end-of-run sample: the thrust reached at t_n (the command stamped t_n is
+            # never applied; the run ends)
+            out.append(Emission(Key(self.vessel, APPLIED_WRENCH), s, self.thrusters.wrench()))
+        return out
+
+    def truth(self, stamp_ns: int) -> np.ndarray:
+        """The lumped disturbance at a sample (observer's model form): the scenario's profile
+        plus the environment's wind, waves and current terms at the true state."""
+        t = stamp_to_s(stamp_ns)
+        tau_d = np.asarray(self.scenario.vessels[self.vessel].disturbance(t), dtype=float)
+        if self.sim.env is None:
+            return tau_d
+        return tau_d + self.sim.env.lumped(t, float(self.sim.eta[2]), self.sim.nu)
 
 
 class InjectorEngine(Engine):
@@ -359,7 +406,8 @@ class InjectorEngine(Engine):
         return None                            # it runs ahead: odometry gaps change nothing
 
     def output_key(self) -> Key:
-        return Key(self.vessel, DISTURBANCE_TRUE)
+        return Key(self.vessel, DISTURBANCE_PROFILE if self.scenario.at_sea
+                   else DISTURBANCE_TRUE)
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
         if k <= self.window:
@@ -390,10 +438,13 @@ class ObserverEngine(Engine):
         spec = scenario.vessels[vessel]
         self.observer = make_observer(spec.observer, spec.model, spec.gains,
                                       lag_compensation=scenario.lag_compensation)
+        #: the wrench the observer assumes: commanded, or applied (actuators.observer_input)
+        self.wrench_key = Key(vessel, APPLIED_WRENCH if scenario.observer_uses_applied(vessel)
+                              else CONTROL_WRENCH)
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
-        return [Key(self.vessel, ODOM), Key(self.vessel, CONTROL_WRENCH)]
+        return [Key(self.vessel, ODOM), self.wrench_key]
 
     def output_key(self) -> Key:
         return Key(self.vessel, DISTURBANCE_ESTIMATE)
@@ -401,13 +452,13 @@ class ObserverEngine(Engine):
     def needed(self, k: int) -> list[tuple[Key, int]]:
         need = [(Key(self.vessel, ODOM), self.clock.stamp(k))]
         if k > 0 and not self.realtime:
-            need.append((Key(self.vessel, CONTROL_WRENCH), self.clock.stamp(k - 1)))
+            need.append((self.wrench_key, self.clock.stamp(k - 1)))
         return need
 
     def _step(self, k: int) -> list[Emission]:
         s = self.clock.stamp(k)
         _, nu = self.inboxes[Key(self.vessel, ODOM)].get(s)
-        ctrl = self.inboxes[Key(self.vessel, CONTROL_WRENCH)]
+        ctrl = self.inboxes[self.wrench_key]
         if k == 0:
             tau = np.zeros(3)
         elif self.realtime:                    # the command in force: zero-order hold
