@@ -6,8 +6,10 @@
 
   Why: with LOCALHOST discovery rmw_fastrtps (Jazzy) probes participant slots 0-31 only
   (maxInitialPeersRange 32), so past 32 processes on one host participants silently miss each
-  other. This UDPv4 transport, bound to the loopback interface only, probes 128 slots; the
-  shared-memory transport carries the data between processes of this host.
+  other. This UDPv4 transport, bound to the loopback interface only, probes 128 slots and
+  carries the data too: no shared-memory transport (measured no slower here, and Fast DDS
+  2.14's shared-memory ports can hang a process for good in SharedMemManager::Port::
+  regenerate_port after another process died holding the port's mutex; seen in a test run).
   See docs/performance.md ("Discovery past 32 participants").
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -21,10 +23,6 @@
           <address>127.0.0.1</address>
         </interfaceWhiteList>
       </transport_descriptor>
-      <transport_descriptor>
-        <transport_id>vessel_formation_shm</transport_id>
-        <type>SHM</type>
-      </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="vessel_formation_localhost" is_default_profile="true">
       <rtps>
@@ -37,11 +35,18 @@
           </initialPeersList>
         </builtin>
         <userTransports>
-          <transport_id>vessel_formation_shm</transport_id>
           <transport_id>vessel_formation_loopback_udp</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <!-- A reliable writer repairs a lost sample (and learns of acknowledgements) at its
+         heartbeat: 3 s by default, which stalled lock-step runs and held every exit for up
+         to 3 s. 50 ms: docs/performance.md ("Heartbeats"). -->
+    <data_writer profile_name="vessel_formation_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>

@@ -14,6 +14,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -25,37 +26,56 @@ from rclpy.signals import SignalHandlerGuardCondition, SignalHandlerOptions
 
 from vessel_formation import dds_profile
 from vessel_formation.errors import ConfigError
-from vessel_formation.nodes.base import EXIT_BAD_PARAMETER, StartupError
+from vessel_formation.nodes.base import EXIT_BAD_PARAMETER, StartupError, link_in_process
 
 EXIT_INTERRUPTED = 130
+#: set to 1 to log the lean loop's counters when a node process ends
+LOOP_STATS_VAR = 'VESSEL_FORMATION_LOOP_STATS'
 
 
 class LeanLoop:
     """Drive one node, or several of one process, without an executor (single thread; never
-    also add them to an executor)."""
+    also add them to an executor).
 
-    def __init__(self, node: Any | Sequence[Any]) -> None:
+    Several engine nodes of one process (``vessel_nodes``) pass messages to each other
+    through an in-process queue instead of DDS (:func:`~vessel_formation.nodes.base.
+    link_in_process`); every topic is still published on DDS. Counters (``stats``): wake-ups
+    of the wait set, empty wake-ups (nothing to take), seconds blocked in it, messages taken
+    from DDS and delivered in process."""
+
+    def __init__(self, node: Any | Sequence[Any], *, in_process: bool = True) -> None:
         self.nodes = list(node) if isinstance(node, (list, tuple)) else [node]
         self.node = self.nodes[0]
         self.context = self.node.context
+        self._local: deque[tuple[Callable[[bytes], None], bytes]] = deque()
+        self.links = (link_in_process(self.nodes, lambda h, data: self._local.append((h, data)))
+                      if in_process and len(self.nodes) > 1 else 0)
         self._subs = [sub for n in self.nodes for sub in n.subscriptions]
         self._srvs = [srv for n in self.nodes for srv in n.services]
         self._signal = SignalHandlerGuardCondition(self.context)
         self._ws = _rclpy.WaitSet(len(self._subs), 1, 0, 0, len(self._srvs), 0,
                                   self.context.handle)
+        self.stats = {'wakeups': 0, 'empty_wakeups': 0, 'blocked_s': 0.0, 'dds_taken': 0,
+                      'in_process': 0}
 
     def spin_once(self, timeout_s: float) -> None:
-        """Wait up to ``timeout_s`` for messages or requests, then handle all that are ready."""
+        """Wait up to ``timeout_s`` for messages or requests (not at all while in-process
+        messages are queued), then handle all that are ready and drain the in-process queue."""
         ws = self._ws
+        stats = self.stats
         ws.clear_entities()                # rcl_wait clears non-ready slots: add every time
         for sub in self._subs:
             ws.add_subscription(sub.handle)
         for srv in self._srvs:
             ws.add_service(srv.handle)
         ws.add_guard_condition(self._signal.handle)
-        ws.wait(max(0, int(timeout_s * 1e9)))
+        t0 = time.perf_counter()
+        ws.wait(0 if self._local else max(0, int(timeout_s * 1e9)))
+        stats['blocked_s'] += time.perf_counter() - t0
+        stats['wakeups'] += 1
         if not self.context.ok():
             raise ExternalShutdownException()
+        taken_before = stats['dds_taken']
         for i, sub in enumerate(self._subs):
             if ws.is_ready('subscription', i):
                 take = sub.handle.take_message
@@ -63,12 +83,22 @@ class LeanLoop:
                     taken = take(sub.msg_type, sub.raw)
                     if taken is None:
                         break
+                    stats['dds_taken'] += 1
                     sub.callback(taken[0])
+        served = False
         for i, srv in enumerate(self._srvs):
             if ws.is_ready('service', i):
                 request, header = srv.handle.service_take_request(srv.srv_type.Request)
                 if header is not None:
+                    served = True
                     srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+        local = self._local
+        if stats['dds_taken'] == taken_before and not served and not local:
+            stats['empty_wakeups'] += 1
+        while local:                       # FIFO, as DDS would deliver them
+            handler, data = local.popleft()
+            stats['in_process'] += 1
+            handler(data)
 
     def run(self) -> None:
         """Spin until every node reports ``finished`` or the context shuts down."""
@@ -83,6 +113,13 @@ class LeanLoop:
             self.spin_once(min(n.poll() for n in live))
             if batch_s:
                 time.sleep(batch_s)        # let inputs queue up: one wake-up takes many
+
+    def summary(self) -> str:
+        """The counters as one log line."""
+        s = self.stats
+        return (f"lean loop: {s['wakeups']} wake-ups ({s['empty_wakeups']} empty), "
+                f"{s['blocked_s']:.2f} s blocked, {s['dds_taken']} messages from DDS, "
+                f"{s['in_process']} in process ({self.links} in-process links)")
 
     def destroy(self) -> None:
         self._signal.destroy()
@@ -167,6 +204,8 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
                 signal.signal(sig, lambda *_: [n.request_stop() for n in nodes])
         loop = LeanLoop(nodes)
         loop.run()
+        if os.environ.get(LOOP_STATS_VAR) == '1':
+            nodes[0].get_logger().info(loop.summary())
         codes = [int(n.exit_code) for n in nodes]
         status = next((c for c in codes if c != 0), 0)
         return status
