@@ -20,10 +20,12 @@ Pacing and waiting use a steady wall clock, never ROS time.
 """
 from __future__ import annotations
 
+import hashlib
 import heapq
 import math
 import os
 import signal
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -89,27 +91,61 @@ class StartBarrier:
     """Run-wide start without loss: DDS matching is asymmetric (a writer can see a reader
     before the reader sees the writer, and a volatile reader drops what came first), so each
     node announces itself on ``/vessel_formation/ready`` once its own endpoints are matched in
-    both directions, and nobody publishes data before every node of the run has announced."""
+    both directions, and nobody publishes data before every node of the run has announced.
 
-    def __init__(self, node: Node, expected_nodes: int) -> None:
+    The announcement is ``"<node> <scenario digest> <host>"`` (:func:`scenario_digest`; the
+    digest and host are left out where ``digest`` is None): a node that hears a digest other
+    than its own keeps the first such announcement in ``mismatch`` (the run must stop: its
+    nodes would compute different runs)."""
+
+    def __init__(self, node: Node, expected_nodes: int, digest: str | None = None) -> None:
         self.node = node
         self.expected = expected_nodes
+        self.digest = digest
+        self.host = socket.gethostname()
         self.seen: set[str] = set()
         self.announced = False
+        #: (other node, its host, its digest) of the first announcement with another digest
+        self.mismatch: tuple[str, str, str] | None = None
         self._pub = node.create_publisher(String, READY_TOPIC, READY_QOS)
-        node.create_subscription(String, READY_TOPIC, lambda m: self.seen.add(m.data),
-                                 READY_QOS)
+        node.create_subscription(String, READY_TOPIC, self._on_ready, READY_QOS)
+
+    def _on_ready(self, msg: String) -> None:
+        name, *rest = msg.data.split(' ')
+        self.seen.add(name)
+        if (self.digest is not None and len(rest) == 2 and rest[0] != self.digest
+                and self.mismatch is None):
+            self.mismatch = (name, rest[1], rest[0])
 
     def update(self, locally_connected: bool) -> bool:
         """Announce once locally connected; True once every node has announced."""
         if locally_connected and not self.announced:
-            self._pub.publish(String(data=self.node.get_fully_qualified_name()))
+            text = self.node.get_fully_qualified_name()
+            if self.digest is not None:
+                text += f' {self.digest} {self.host}'
+            self._pub.publish(String(data=text))
             self.announced = True
         return self.announced and len(self.seen) >= self.expected
+
+    def mismatch_text(self) -> str | None:
+        """The error for a digest mismatch, naming both nodes, hosts and digests."""
+        if self.mismatch is None:
+            return None
+        other, host, digest = self.mismatch
+        return (f'scenario mismatch: {other} on host {host} runs scenario digest {digest}, '
+                f'{self.node.get_fully_qualified_name()} on host {self.host} runs '
+                f'{self.digest}; start every node of the run with the same scenario file and '
+                'run options (duration, rate)')
 
     def status(self) -> str:
         names = ', '.join(sorted(self.seen))
         return f'{len(self.seen)} of {self.expected} nodes ready ({names})'
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """A short digest [hex] of a run's scenario (its YAML with the run-level overrides):
+    every node of a run must compute the same one."""
+    return hashlib.sha256(scenario.to_yaml().encode()).hexdigest()[:16]
 
 
 def run_node_count(scenario: Scenario, recording: bool) -> int:
@@ -252,11 +288,17 @@ class EngineNode(Node):
         ahead = getattr(self.engine, 'window', 0) > 0     # the injector runs a window ahead
         self.batch_s = batch_ms / 1000.0 if (leaf or ahead) else 0.0
         self.inputs = []
+        #: the message handler of each input topic (serialized CDR bytes in)
+        self.handlers: dict[str, Callable[[bytes], None]] = {}
+        #: in-process subscribers of the output (:func:`link_in_process`): called with every
+        #: payload published on DDS, in the order published
+        self.local_listeners: list[Callable[[bytes], None]] = []
         for key in self.engine.inboxes:
             msg_cls, decode = ((Odometry, decode_odometry) if key.role == ODOM
                                else (WrenchStamped, decode_wrench))
+            handler = self.handlers[key.topic] = self._callback(key, decode)
             self.inputs.append(self.create_subscription(
-                msg_cls, key.topic, self._callback(key, decode), DATA_QOS, raw=True))
+                msg_cls, key.topic, handler, DATA_QOS, raw=True))
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         ready_nodes = self._param('ready_nodes', 0, 'nodes of the run that must be connected '
                                   'before anyone starts; 0: the scenario\'s graph (plus the '
@@ -265,7 +307,8 @@ class EngineNode(Node):
             raise StartupError(f'parameter ready_nodes: must be an integer >= 0 '
                                f'(got {ready_nodes!r})')
         self.barrier = StartBarrier(self, ready_nodes or run_node_count(self.scenario,
-                                                                        self.recording))
+                                                                        self.recording),
+                                    self.digest)
         # periodic checks: rclpy timers under an executor, poll() under the lean loop
         self._periodic = [[0.01, 0.0, self._startup_check], [0.25, 0.0, self._watchdog],
                           [1.0, 0.0, self._publish_diagnostics]]
@@ -315,8 +358,10 @@ class EngineNode(Node):
             ff = self._param('feedforward', scenario.controller.feedforward,
                              'controllers subtract the disturbance estimate from the command '
                              '(a run-level setting: every node must agree)')
-            return scenario.with_overrides(duration_s=duration or None, rate_hz=rate or None,
-                                           feedforward=bool(ff))
+            run = scenario.with_overrides(duration_s=duration or None, rate_hz=rate or None)
+            #: digest of the run-level scenario (the recorder's too), announced at start
+            self.digest = scenario_digest(run)
+            return run.with_overrides(feedforward=bool(ff))
         except ConfigError as err:
             raise StartupError(f'parameter scenario_file: {err}') from err
 
@@ -415,23 +460,29 @@ class EngineNode(Node):
     def publish(self, em: Emission) -> None:
         data = self._encode(em)
         if self.link is None:
-            self.publisher.publish(data)
+            self._out(data)
             return
         if em.stamp_ns >= self.engine.clock.stamp(self.engine.clock.n_steps):
             # the end-of-run sample is never faulted, so every node can tell the run is over;
             # whatever is held back or delayed goes out before it
             self._release_all()
-            self.publisher.publish(data)
+            self._out(data)
             return
         self._send(self.link.route(data))
         if self.link.holding and self._held_due is None:
             self._held_due = self._now() + REORDER_HOLD_S
 
+    def _out(self, payload: bytes) -> None:
+        """One message of the output: on DDS, and to the in-process subscribers."""
+        self.publisher.publish(payload)
+        for listener in self.local_listeners:
+            listener(payload)
+
     def _send(self, routed: list[tuple[float, bytes]]) -> None:
         scale = self.rate_factor if self.mode == 'realtime' else 1.0  # simulated s per wall s
         for delay_s, payload in routed:
             if delay_s <= 0.0:
-                self.publisher.publish(payload)
+                self._out(payload)
             else:
                 heapq.heappush(self._delayed, (self._now() + delay_s / scale, self._seq, payload))
                 self._seq += 1
@@ -445,16 +496,16 @@ class EngineNode(Node):
         if self._held_due is not None and now >= self._held_due and self.link is not None:
             self._send(self.link.flush())
         while self._delayed and self._delayed[0][0] <= now:
-            self.publisher.publish(heapq.heappop(self._delayed)[2])
+            self._out(heapq.heappop(self._delayed)[2])
 
     def _release_all(self) -> None:
         if self.link is None:
             return
         for _, payload in self.link.flush():
-            self.publisher.publish(payload)
+            self._out(payload)
         self._held_due = None
         while self._delayed:
-            self.publisher.publish(heapq.heappop(self._delayed)[2])
+            self._out(heapq.heappop(self._delayed)[2])
 
     def _die(self, stamp_ns: int) -> None:
         """faults.kill: end abruptly, as a crashed process would (no flush, no goodbye)."""
@@ -508,7 +559,12 @@ class EngineNode(Node):
         if self._ready or self.exit_code is not None:
             return
         gaps = endpoint_gaps([(self.publisher, self._expected)], self.inputs)
-        if not self.barrier.update(not gaps):
+        connected = self.barrier.update(not gaps)
+        mismatch = self.barrier.mismatch_text()
+        if mismatch is not None:
+            self._finish(EXIT_BAD_PARAMETER, mismatch)
+            return
+        if not connected:
             if self._now() - self._t_start > self.startup_timeout_s:
                 why = '; '.join(gaps) if gaps else self.barrier.status()
                 self._finish(EXIT_TIMEOUT, 'the graph did not connect within '
@@ -629,3 +685,34 @@ def override_gains(scenario: Scenario, vessel: str, method: str | None,
     new = replace(spec, observer=m, gains=gains_from_config(m, base, 'observer parameters'))
     return replace(scenario, vessels={**scenario.vessels, vessel: new})
 
+
+
+def link_in_process(nodes: list[Any], post: Callable[[Callable[[bytes], None], bytes], None]
+                    ) -> int:
+    """Deliver messages between the engine nodes of one process without DDS.
+
+    For every input of a node that another node of ``nodes`` publishes, the DDS subscription
+    is dropped and the publisher hands each payload it publishes (the very bytes DDS carries)
+    to ``post(handler, payload)``, which queues it for the subscriber's handler. The topic is
+    still published on DDS for every other subscriber (recorder, other processes), whose
+    expected count is lowered by the in-process ones. Returns the number of links made.
+
+    Fast DDS delivers to readers of the same participant synchronously in the publisher's
+    thread and then wakes the wait set: measured here ~230 us of wall time per message, more
+    than a delivery to another process; see docs/performance.md."""
+    by_topic = {n.publisher.topic_name: n for n in nodes if isinstance(n, EngineNode)}
+    links = 0
+    for node in nodes:
+        if not isinstance(node, EngineNode):
+            continue
+        for sub in list(node.inputs):
+            source = by_topic.get(sub.topic_name)
+            if source is None or source is node:
+                continue
+            handler = node.handlers[sub.topic_name]
+            source.local_listeners.append(lambda data, h=handler: post(h, data))
+            source._expected -= 1
+            node.inputs.remove(sub)
+            node.destroy_subscription(sub)
+            links += 1
+    return links

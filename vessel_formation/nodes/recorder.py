@@ -11,6 +11,7 @@ the bag with everything received so far (exit 130 or 3), so the bag is always co
 from __future__ import annotations
 
 import heapq
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -29,9 +30,10 @@ from vessel_formation.bag import (ODOMETRY, SCENARIO_KEY, SCENARIO_TOPIC, STRING
 from vessel_formation.errors import ConfigError, VesselFormationError
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import Key, scenario_engines
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, StartBarrier,
+from vessel_formation.nodes.base import (DATA_QOS, EXIT_BAD_PARAMETER, EXIT_OK, EXIT_TIMEOUT,
+                                         StartBarrier,
                                          StartupError, declare, endpoint_gaps,
-                                         lean_node_kwargs)
+                                         lean_node_kwargs, scenario_digest)
 from vessel_formation.nodes.cdr import stamp_ns
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
@@ -151,7 +153,7 @@ class RecorderNode(Node):
         self.writer.set_custom_data(SCENARIO_KEY, text)
         self.bag_path = Path(out)
         self.subscriptions_data = [s for s in self.subscriptions]
-        self.barrier = StartBarrier(self, 0)
+        self.barrier = StartBarrier(self, 0, scenario_digest(scenario))
         self.exit_code: int | None = None
         self._t_start = self._now()
         self._t_last: float | None = None
@@ -219,6 +221,11 @@ class RecorderNode(Node):
             return
         if not self.barrier.announced:          # join the run's start barrier when connected
             self.barrier.update(not endpoint_gaps([], self.subscriptions_data))
+        mismatch = self.barrier.mismatch_text()
+        if mismatch is not None and self._t_last is None:
+            self.close(EXIT_BAD_PARAMETER, mismatch)
+            shutil.rmtree(self.bag_path, ignore_errors=True)   # nothing recorded: no bag
+            return
         now = self._now()
         if self._t_last is None:
             if now - self._t_start > self.startup_timeout_s:
