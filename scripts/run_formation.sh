@@ -41,6 +41,10 @@ while (($#)); do
   esac
 done
 [[ -n $scenario ]] || { usage >&2; exit 2; }
+case $process_per in
+  node|vessel) ;;
+  *) die "--process-per: must be node or vessel (got '$process_per')" ;;
+esac
 [[ -f $scenario ]] || die "$scenario: no such scenario file"
 if [[ -n $out && -e $out && $force != true ]]; then
   die "$out: exists already (use --force to replace it)"
@@ -65,6 +69,14 @@ plan_args=(--params-out "$params" --mode "$mode" --rate-factor "$rate_factor" --
 [[ $split == true ]] && plan_args+=(--vessels "$vessels")
 [[ -n $out || $remote_recorder == true ]] && plan_args+=(--recording)
 if ! nodes="$(ros2 run vessel_formation run_plan "$scenario" "${plan_args[@]}")"; then
+  rm -rf "$work"; exit 2
+fi
+# refuse a run that would not fit in memory (measured peaks per process), before any start
+mem_args=(--nodes "$(grep -cv ' vessel_nodes$' <<<"${nodes:-}" || true)"
+          --vessel-nodes "$(grep -c ' vessel_nodes$' <<<"${nodes:-}" || true)")
+[[ -z $nodes ]] && mem_args=(--nodes 0 --vessel-nodes 0)
+[[ -n $out ]] && mem_args+=(--recorder)
+if ! python -m vessel_formation.capacity "${mem_args[@]}"; then
   rm -rf "$work"; exit 2
 fi
 if [[ -z $nodes && -z $out ]]; then
