@@ -53,7 +53,9 @@ def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
     """N = 3 for half a simulated second in every mode; JSON keys present, numbers > 0."""
     code = bench.main(['--domain', str(ros_domain), '--repeat', '1', '--pairs', '50',
                        '--skip-paper', '--n', '3', '--graph-duration', '0.5',
-                       '--reestimate-duration', '1', '--mem-interval', '0.2', '--json'])
+                       '--reestimate-duration', '1', '--mem-interval', '0.2', '--json',
+                       '--modes', 'in_process,in_process_rclpy,multi_process,'
+                       'multi_process_per_vessel'])
     out = capsys.readouterr()
     assert code == 0, out.err[-2000:]
     result = json.loads(out.out)
@@ -85,6 +87,14 @@ def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
     assert set(result['scaling']) == {'in_process', 'in_process_rclpy', 'multi_process',
                                       'multi_process_per_vessel'}
     assert 'N-vessel sweep' in out.err                     # the table goes to stderr
+    ratios = result['ratios']
+    assert ratios['paper_graph_vs_lean_round_trip'] is None      # --skip-paper
+    assert ratios['per_vessel_vs_per_node_n3'] == pytest.approx(
+        rows['process_per_vessel']['steps_per_s'] / rows['process_per_node']['steps_per_s'])
+    best = max(rows['process_per_vessel']['steps_per_s'], rows['process_per_node']['steps_per_s'])
+    assert ratios['graph_vs_core']['3'] == pytest.approx(best / rows['core']['steps_per_s'])
+    assert set(result['startup_s']) == {'process_per_node', 'process_per_vessel'}
+    assert all(result['startup_s'][v]['3'] > 0 for v in result['startup_s'])
 
 
 def test_bench_rejects_bad_lists(capsys) -> None:

@@ -59,6 +59,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from vessel_formation import dds_profile
 from vessel_formation.cli.common import run_main
 from vessel_formation.errors import ConfigError
 from vessel_formation.cli.paper_table import default_scenario
@@ -67,7 +68,10 @@ from vessel_formation.cli.runs import RUN_FORMATION, graph_env
 
 
 def _env(domain: int) -> dict[str, str]:
-    return graph_env(domain, field='--domain')
+    """A run's environment: its domain, discovery as the run scripts set it up."""
+    env = graph_env(domain, field='--domain')
+    dds_profile.apply(env)
+    return env
 
 
 # ---------------------------------------------------------------------- pair processes
@@ -105,9 +109,14 @@ def _peer(role: str, count: int, lean: bool) -> int:
         if role == 'pong':
             pub.publish(msg)
 
-    node.create_subscription(Odometry, '/bench/ping', on_msg, DATA_QOS, raw=lean)
+    sub = node.create_subscription(Odometry, '/bench/ping', on_msg, DATA_QOS, raw=lean)
     spin = _drive(node, lean)
     end = time.monotonic() + 120.0
+    # matched both ways on this side too: only then may the main process start sending
+    while time.monotonic() < end and (sub.get_publisher_count() < 1 or (
+            role == 'pong' and pub.get_subscription_count() < 1)):
+        spin(0.05)
+    print('ready', flush=True)
     while got[0] < count and time.monotonic() < end:
         spin(0.1)
     cpu = time.process_time() - cpu0[0]
@@ -147,7 +156,9 @@ def _pair(role: str, count: int, domain: int, lean: bool) -> dict[str, Any]:
         while time.monotonic() < end and (pub.get_subscription_count() < 1 or (
                 role == 'pong' and sub.get_publisher_count() < 1)):
             spin(0.05)
-        time.sleep(0.5)                    # let the peer match our writer too
+        # DDS matching is one-sided: wait until the peer's endpoints match ours as well
+        if peer.stdout is None or peer.stdout.readline().strip() != 'ready':
+            raise RuntimeError(f'bench peer ({role}) ended before its endpoints matched')
         msg = Odometry()
         if role == 'pong':
             t0 = time.perf_counter()
@@ -285,6 +296,16 @@ def _bag_wall_phase(bag: Path) -> float | None:
     return (last - first) / 1e9 if last > first else None
 
 
+def _bag_wall_first_ns(bag: Path) -> int | None:
+    """Wall time [ns since the epoch] of the first recorded message (the recorder notes it)."""
+    import yaml
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    custom = meta['rosbag2_bagfile_information'].get('custom_data') or {}
+    first = int(custom.get('vessel_formation.wall_first_ns', 0))
+    return first or None
+
+
 def _graph_run(scenario_file: Path, duration: float | None, domain: int, *,
                mem_interval: float = 1.0, timeout_s: float = 10.0,
                process_per: str = 'node') -> dict[str, Any]:
@@ -302,7 +323,7 @@ def _graph_run(scenario_file: Path, duration: float | None, domain: int, *,
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         errlog = Path(tmp) / 'stderr.txt'
         with open(errlog, 'w') as err, open(os.devnull, 'w') as devnull:
-            t0 = time.perf_counter()
+            t0, t0_ns = time.perf_counter(), time.time_ns()
             proc = subprocess.Popen(cmd, env=_env(domain), stdout=devnull, stderr=err)
             mem = ProcessMemory(proc.pid)
             deadline = time.monotonic() + 3600
@@ -319,6 +340,10 @@ def _graph_run(scenario_file: Path, duration: float | None, domain: int, *,
                                f'{errlog.read_text()[-3000:]}')
         run = read_run_bag(out)
         run_phase = _bag_wall_phase(out) or wall
+        first_ns = _bag_wall_first_ns(out)
+    # start-up: from launching the script to the first recorded message (every node of the
+    # run connected and announced; the first step's messages are out)
+    startup = (first_ns - t0_ns) / 1e9 if first_ns else None
     steps = scenario.n_steps
     per_step = deliveries_per_step(scenario, recording=True)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -327,7 +352,7 @@ def _graph_run(scenario_file: Path, duration: float | None, domain: int, *,
             'real_time_factor': scenario.duration_s / run_phase,
             'deliveries_per_step': per_step,
             'cpu_us_per_delivery': 1e6 * cpu / (per_step * steps),
-            'cpu_s_all_processes': cpu, 'memory': mem.summary(),
+            'cpu_s_all_processes': cpu, 'memory': mem.summary(), 'startup_s': startup,
             'samples_recorded': {v: int(t.stamp_ns.size) for v, t in run.tracks.items()}}
 
 
@@ -355,9 +380,9 @@ def _worker_core(scenario_file: Path) -> dict[str, Any]:
             step = engine._step
 
             def timed(k: int, _step: Any = step, _role: str = engine.role) -> Any:
-                t0 = time.perf_counter()
-                out = _step(k)
-                spent[_role] += time.perf_counter() - t0
+                t0 = time.thread_time()      # CPU time: other jobs of a shared machine
+                out = _step(k)               # barely change it
+                spent[_role] += time.thread_time() - t0
                 return out
             engine._step = timed
         return engines
@@ -518,6 +543,8 @@ def _graph_row(n: int, edges: int, mode: str, scenario: Any, runs: list[dict[str
                    recording=True)
     if MODE_FAMILY[mode] == 'multi_process':
         row['wall_total_s'] = med('wall_total_s')
+        starts = [r['startup_s'] for r in runs if r.get('startup_s') is not None]
+        row['startup_s'] = statistics.median(starts) if starts else None
         row['memory'] = max((r['memory'] for r in runs),
                             key=lambda m: m['node_max_mb'] or 0.0)
     else:                                # one process: its own peak, shared by the nodes
@@ -576,7 +603,12 @@ MODES = ('in_process', 'in_process_rclpy', 'multi_process', 'multi_process_per_v
 MODE_FAMILY = {'in_process': 'in_process', 'in_process_rclpy': 'in_process',
                'multi_process': 'multi_process', 'multi_process_per_vessel': 'multi_process'}
 #: large graphs (97 processes for N = 24) take long to discover each other on 2 cores
-STARTUP_TIMEOUT_S = 60.0
+STARTUP_TIMEOUT_S = 600.0
+#: the sweep's default modes (``in_process_rclpy`` on request: slow at large N)
+DEFAULT_MODES = ('in_process', 'multi_process', 'multi_process_per_vessel')
+#: JSON ``variant`` of each sweep mode
+VARIANT = {'in_process': 'core', 'in_process_rclpy': 'rclpy_one_process',
+           'multi_process': 'process_per_node', 'multi_process_per_vessel': 'process_per_vessel'}
 
 
 def _int_list(text: str) -> list[int]:
@@ -614,10 +646,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help='simulated time of the paper-scenario run [s]')
     p.add_argument('--repeat', type=int, default=3, help='repetitions (medians are quoted)')
     p.add_argument('--pairs', type=int, default=2000, help='messages per pair measurement')
-    p.add_argument('--n', type=_int_list, default=[3, 6, 12, 24], metavar='LIST',
+    p.add_argument('--n', type=_int_list, default=[3, 12, 24], metavar='LIST',
                    help='vessel counts of the sweep, e.g. 3,6,12,24')
-    p.add_argument('--modes', type=_modes, default=list(MODES), metavar='LIST',
+    p.add_argument('--modes', type=_modes, default=list(DEFAULT_MODES), metavar='LIST',
                    help=f'sweep modes, from {",".join(MODES)}')
+    p.add_argument('--sweep-repeat', type=int, default=1, metavar='K',
+                   help='repetitions of each sweep run (the paper run and the pairs take '
+                        '--repeat): the sweep is what takes long')
     p.add_argument('--graph-duration', type=float, default=10.0, metavar='S',
                    help='simulated time of each sweep run [s]')
     p.add_argument('--rate', type=float, default=100.0, metavar='HZ',
@@ -673,9 +708,9 @@ def _measure_sweep(args: argparse.Namespace, domain: int, work: Path) -> list[di
         for mode in args.modes:
             runs = []
             try:
-                for rep in range(args.repeat):
+                for rep in range(args.sweep_repeat):
                     _say(f'N = {n} ({edges} edges), {mode}, repetition {rep + 1}/'
-                         f'{args.repeat}')
+                         f'{args.sweep_repeat}')
                     if MODE_FAMILY[mode] == 'multi_process':
                         runs.append(_graph_run(
                             path, None, domain, mem_interval=args.mem_interval,
@@ -691,6 +726,39 @@ def _measure_sweep(args: argparse.Namespace, domain: int, work: Path) -> list[di
                              'steps_per_s': None, 'real_time_factor': None,
                              'error': str(err)[-2000:]})
     return rows
+
+
+def ratios(result: dict[str, Any], sweep: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The suite's ratios, each of two numbers measured in this run (None where one is
+    missing): the paper graph's steps/s over the lean DDS round-trip rate; one process per
+    vessel over one per node at N = 3 (steps/s); per N, the best multi-process mode's
+    steps/s over the in-process core's."""
+    def rate(n: int, mode: str) -> float | None:
+        return next((r['steps_per_s'] for r in sweep
+                     if r['n'] == n and r['mode'] == mode and r.get('steps_per_s')), None)
+
+    paper = next((r['steps_per_s'] for r in result.get('node_graph', [])
+                  if r.get('scenario') == 'paper'), None)
+    rt = result.get('dds_round_trips_per_s')
+    pv, pn = rate(3, 'multi_process_per_vessel'), rate(3, 'multi_process')
+    graph_vs_core = {}
+    for n in sorted({r['n'] for r in sweep}):
+        core = rate(n, 'in_process')
+        best = max((x for x in (rate(n, 'multi_process'), rate(n, 'multi_process_per_vessel'))
+                    if x), default=None)
+        graph_vs_core[str(n)] = best / core if best and core else None
+    return {'paper_graph_vs_lean_round_trip': paper / rt if paper and rt else None,
+            'per_vessel_vs_per_node_n3': pv / pn if pv and pn else None,
+            'graph_vs_core': graph_vs_core}
+
+
+def startup_table(sweep: Sequence[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+    """Start-up time [s] (script launch to first recorded message) per variant and N."""
+    out: dict[str, dict[str, float | None]] = {}
+    for r in sweep:
+        if MODE_FAMILY.get(r['mode']) == 'multi_process':
+            out.setdefault(VARIANT[r['mode']], {})[str(r['n'])] = r.get('startup_s')
+    return out
 
 
 def _table(result: dict[str, Any], rows: dict[str, list[float]]) -> str:
@@ -744,6 +812,17 @@ def _table(result: dict[str, Any], rows: dict[str, list[float]]) -> str:
             rtf = ', '.join(f'{mode} {x:.2f}x' for mode, x in target['real_time_factor'].items())
             lines.append(f"target N = 12 multi-process >= 2x real time: {rtf}: "
                          f"{'met' if target['met'] else 'NOT met'}")
+    rat = result.get('ratios')
+    if rat:
+        def fmt(x: float | None) -> str:
+            return '-' if x is None else f'{x:.3f}'
+        lines += ['', 'ratios (same run): paper graph / lean round trips '
+                  f"{fmt(rat['paper_graph_vs_lean_round_trip'])}; per vessel / per node at "
+                  f"N = 3 {fmt(rat['per_vessel_vs_per_node_n3'])}; best graph / core: "
+                  + ', '.join(f'N = {n} {fmt(x)}' for n, x in rat['graph_vs_core'].items())]
+    for variant, by_n in (result.get('startup_s') or {}).items():
+        lines.append(f'start-up [s], {variant}: ' + ', '.join(
+            f"N = {n} {'-' if x is None else format(x, '.1f')}" for n, x in by_n.items()))
     mem = result.get('peak_memory_per_node_mb')
     if mem:
         lines += ['', 'peak memory per node process (VmHWM, MB, max over the multi-process '
@@ -774,6 +853,7 @@ def _domain(explicit: int | None) -> Iterator[int]:
 
 def _main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
+    dds_profile.apply()                  # this process's own DDS: as the nodes run
     if args.peer:
         return _peer(args.peer, args.count, args.lean)
     if args.worker:
@@ -782,6 +862,9 @@ def _main(argv: list[str]) -> int:
         return 0
     if args.repeat < 1:
         raise ConfigError('--repeat', 'must be >= 1', value=args.repeat)
+    if args.sweep_repeat < 1:
+        raise ConfigError('--sweep-repeat', 'must be >= 1', value=args.sweep_repeat)
+    t_bench = time.perf_counter()
     rows: dict[str, list[float]] = {}
     node_graph: list[dict[str, Any]] = []
     result: dict[str, Any] = {
@@ -816,6 +899,7 @@ def _main(argv: list[str]) -> int:
                 'deliveries_per_step': g0['deliveries_per_step'],
                 'cpu_us_per_delivery': statistics.median(rows['graph_cpu_us_per_delivery']),
                 'wall_total_s': statistics.median(rows['graph_wall_total_s']),
+                'startup_s': g0['startup_s'],
                 'recording': True, 'memory': g0['memory']})
         if args.modes and args.n:
             node_graph += _measure_sweep(args, domain, work)
@@ -839,6 +923,10 @@ def _main(argv: list[str]) -> int:
     if n12:
         result['target_n12_multi_process'] = {
             'real_time_factor': n12, 'target': 2.0, 'met': max(n12.values()) >= 2.0}
+    result['ratios'] = ratios(result, sweep)
+    result['startup_s'] = startup_table(sweep)
+    result['machine']['load_average'] = list(os.getloadavg())
+    result['wall_s'] = time.perf_counter() - t_bench
     peaks: dict[str, float] = {}
     for r in node_graph:
         for exe, m in (r.get('memory') or {}).get('per_executable', {}).items():
@@ -847,9 +935,7 @@ def _main(argv: list[str]) -> int:
         result['peak_memory_per_node_mb'] = peaks
     table = _table(result, rows)
     for r in node_graph:                 # the JSON schema: mode in_process | multi_process
-        r['variant'] = {'in_process': 'core', 'in_process_rclpy': 'rclpy_one_process',
-                        'multi_process': 'process_per_node',
-                        'multi_process_per_vessel': 'process_per_vessel'}[r['mode']]
+        r['variant'] = VARIANT[r['mode']]
         r['mode'] = MODE_FAMILY[r['mode']]
     print(table, file=sys.stderr if args.json else sys.stdout)
     if args.json:
