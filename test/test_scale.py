@@ -3,6 +3,7 @@ one process per node at N = 9 (37 processes) equal to ``simulate``."""
 from __future__ import annotations
 
 import os
+import re
 import socket
 import struct
 import subprocess
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vessel_formation import dds_profile
+from vessel_formation import capacity, dds_profile
 from vessel_formation.bag import read_run_bag
 from vessel_formation.cli import generate, simulate
 from vessel_formation.errors import ConfigError
@@ -182,3 +183,84 @@ def test_one_process_per_node_at_n9_starts_and_equals_simulate(tmp_path: Path,
         assert got.tracks[v].stamp_ns.size == 101
         for f in FIELDS:
             assert np.array_equal(getattr(got.tracks[v], f), getattr(track, f)), (v, f)
+
+
+@pytest.mark.parametrize('n', (3, 6))
+def test_per_vessel_and_per_node_give_identical_bags(tmp_path: Path, ros_domain: int,
+                                                     n: int) -> None:
+    """`vessel_nodes` passes messages between a vessel's nodes in process (and still
+    publishes every topic on DDS): the recorded bag is the one-process-per-node bag, bit for
+    bit, every topic complete."""
+    scenario = tmp_path / f'n{n}.yaml'
+    assert generate.main(['--n', str(n), '--duration', '1', '--out', str(scenario)]) == 0
+    env = _local_env(ros_domain)
+    bags = {}
+    for mode in ('vessel', 'node'):
+        out = bags[mode] = tmp_path / mode
+        proc = subprocess.run(['bash', str(SCRIPT), str(scenario), '--out', str(out),
+                               '--process-per', mode, '--startup-timeout', '600',
+                               '--timeout', '120'], env=env, capture_output=True, text=True,
+                              timeout=1800, stdin=subprocess.DEVNULL)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    a, b = read_run_bag(bags['vessel']), read_run_bag(bags['node'])
+    assert set(a.tracks) == set(b.tracks) and len(a.tracks) == n
+    for v, track in b.tracks.items():
+        assert a.tracks[v].stamp_ns.size == 101
+        for f in FIELDS:
+            assert np.array_equal(getattr(a.tracks[v], f), getattr(track, f)), (v, f)
+
+
+def test_mismatched_scenario_digests_fail_fast_naming_both(tmp_path: Path,
+                                                          ros_domain: int) -> None:
+    """Two halves of a split run started with different run options (here the duration):
+    the nodes see each other's digest in the ready announcements and exit 2 naming both
+    nodes, hosts and digests, long before the start-up timeout."""
+    env = _local_env(ros_domain)
+    common = ['--startup-timeout', '600', '--timeout', '60']
+    a = subprocess.Popen(['bash', str(SCRIPT), str(PAPER), '--vessels', 'vessel_1',
+                          '--remote-recorder', '--duration', '1', *common], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         stdin=subprocess.DEVNULL)
+    b = subprocess.Popen(['bash', str(SCRIPT), str(PAPER), '--vessels', 'vessel_2,vessel_3',
+                          '--out', str(tmp_path / 'bag'), '--duration', '2', *common], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         stdin=subprocess.DEVNULL)
+    # well inside the 600 s start-up timeout: a timeout would fail this test instead
+    _, err_a = a.communicate(timeout=400)
+    _, err_b = b.communicate(timeout=400)
+    assert a.returncode != 0 and b.returncode != 0
+    for err in (err_a, err_b):
+        assert 'scenario mismatch' in err and 'failed (exit 2)' in err, err[-3000:]
+        assert 'did not connect' not in err
+    line = next(ln for ln in err_a.splitlines() if 'scenario mismatch' in ln)
+    digests = re.findall(r'\b[0-9a-f]{16}\b', line)
+    assert len(set(digests)) == 2, line
+    assert not (tmp_path / 'bag').exists()
+
+
+def test_unknown_process_per_and_a_run_too_large_for_memory_start_nothing(
+        tmp_path: Path, ros_domain: int) -> None:
+    env = _local_env(ros_domain)
+    out = tmp_path / 'bag'
+    bad = subprocess.run(['bash', str(SCRIPT), str(PAPER), '--process-per', 'host', '--out',
+                          str(out)], env=env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2
+    assert "--process-per: must be node or vessel (got 'host')" in bad.stderr
+    huge = tmp_path / 'n400.yaml'
+    assert generate.main(['--n', '400', '--duration', '1', '--out', str(huge)]) == 0
+    available = capacity.available_mb()
+    for mode, processes in (('node', 1601), ('vessel', 401)):
+        need = capacity.needed_mb(processes - 1 if mode == 'node' else 0,
+                                  400 if mode == 'vessel' else 0, True)
+        if available is None or need <= capacity.MAX_SHARE * available:
+            continue                    # a machine this large would really start it
+        proc = subprocess.run(['bash', str(SCRIPT), str(huge), '--process-per', mode,
+                               '--out', str(out)], env=env, capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 2, proc.stderr
+        assert f'needs {processes} node processes' in proc.stderr
+        assert 'MB of memory are available' in proc.stderr
+        assert not out.exists() and 'ready' not in proc.stderr
+    with pytest.raises(ConfigError, match='needs 5 node processes, about'):
+        capacity.check(4, 0, True, available=100.0)
+    capacity.check(4, 0, True, available=100_000.0)

@@ -56,10 +56,11 @@ from vessel_formation.observers import gains_from_config, gains_to_config, parse
 from vessel_formation.scenario import Scenario, load_scenario
 
 #: Lock-step data QoS: reliable, volatile, keep-last with a deep history. Acknowledgements
-#: reach a Fast DDS writer only at its heartbeat period (3 s by default), so flow control by
-#: acknowledgement (keep-all, wait_for_all_acked) would pace a run at one burst per heartbeat;
-#: a 10000-sample history instead lets a reader lag that far behind without loss (the
-#: recorder, which is not in the loop, typically lags a few samples).
+#: reach a Fast DDS writer only at its heartbeat period (3 s by default, 50 ms with the
+#: shipped profile), so flow control by acknowledgement (keep-all, wait_for_all_acked) would
+#: pace a run at one burst per heartbeat; a 10000-sample history instead lets a reader lag
+#: that far behind without loss (the recorder, which is not in the loop, typically lags a
+#: few samples).
 DATA_DEPTH = 10000
 DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE,

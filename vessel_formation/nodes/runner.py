@@ -9,11 +9,13 @@ pytest integration tests do that), where rclpy timers call the same periodic che
 """
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
 import threading
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -145,6 +147,10 @@ def teardown_guard(status: int) -> None:
     timer = threading.Timer(TEARDOWN_TIMEOUT_S, leave)
     timer.daemon = True
     timer.start()
+    # The hang can hold the GIL (seen: the main thread spinning in set_listener for minutes),
+    # and then the timer above never runs. faulthandler's watchdog is a C thread: it prints
+    # the stacks and ends the process (status 1) without needing the GIL.
+    faulthandler.dump_traceback_later(3 * TEARDOWN_TIMEOUT_S, exit=True)
 
 
 def make_executor(context: Any) -> Any:
@@ -218,7 +224,13 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
     except RCLError:
         if nodes and not nodes[0].context.ok():   # shut down while publishing
             return EXIT_INTERRUPTED
-        raise
+        traceback.print_exc()
+        status = 1
+        return status
+    except Exception:                  # the process ends in `finally`: say why first
+        traceback.print_exc()
+        status = 1
+        return status
     finally:
         for node in nodes:
             if on_exit is not None:
