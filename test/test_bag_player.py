@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from conftest import spin_until
+from conftest import graph_timeout, skip_realtime, spin_until, spin_while_progressing
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -107,9 +107,10 @@ def test_player_and_live_observers_reproduce_the_recorded_estimates(
         assert np.abs(want).max() > 0.1
 
 
-def test_realtime_mode_paces_at_the_rate_factor(short_bag: Path, ros_context: Any,
-                                                executor: Any) -> None:
-    ex, made = executor
+def _replay_vessel_3(short_bag: Path, ros_context: Any, ex: Any, **params: Any
+                     ) -> tuple[list[tuple[int, float]], float]:
+    """Replay vessel_3's topics of ``short_bag`` to a listener of its commands: the (stamp,
+    steady arrival time) of each command, and the last moment nothing had been published."""
     listener = rclpy.create_node('listener', context=ros_context)
     got: list[tuple[int, float]] = []
     listener.create_subscription(
@@ -119,17 +120,57 @@ def test_realtime_mode_paces_at_the_rate_factor(short_bag: Path, ros_context: An
                                  raw=True)       # the player waits for one on each topic
     player = BagPlayerNode(context=ros_context, parameter_overrides=[
         Parameter('bag', value=str(short_bag)), Parameter('vessels', value='vessel_3'),
-        Parameter('mode', value='realtime'), Parameter('rate_factor', value=4.0),
-        Parameter('publish_truth', value=False)])
-    for node in (listener, player):
-        ex.add_node(node)
-        made.append(node)
-    assert spin_until(ex, lambda: player.finished and len(got) == 201, 30.0)
-    assert player.exit_code == 0
+        Parameter('publish_truth', value=False),
+        *(Parameter(k, value=v) for k, v in params.items())])
+    before_play = [time.monotonic()]
+
+    def done() -> bool:
+        if player.published == 0:
+            before_play[0] = time.monotonic()
+        return player.finished and len(got) == 201
+    try:
+        for node in (listener, player):
+            ex.add_node(node)
+        assert spin_while_progressing(ex, done, lambda: (player.published, len(got))), \
+            (player.exit_code, player.published, len(got), params)
+        assert player.exit_code == 0
+    finally:
+        for node in (listener, player):
+            ex.remove_node(node)
+            node.destroy_node()
+    return got, before_play[0]
+
+
+@pytest.mark.timeout(graph_timeout(2.0, runs=2, rate_factor=0.5))
+def test_realtime_mode_paces_at_the_rate_factor(short_bag: Path, ros_context: Any,
+                                                executor: Any) -> None:
+    ex, _ = executor
+    # half speed: the 2 s bag on a 4 s schedule, which the flat-out replay (~0.7 s on a
+    # shared 2-core machine) fits into with room on machines several times slower
+    rate_factor = 0.5
+    # the same replay flat out (lockstep): how long this machine needs for the work itself
+    fast, _ = _replay_vessel_3(short_bag, ros_context, ex)
+    work_s = fast[-1][1] - fast[0][1]
+    got, before_play = _replay_vessel_3(short_bag, ros_context, ex, mode='realtime',
+                                        rate_factor=rate_factor)
     stamps = [s for s, _ in got]
     np.testing.assert_array_equal(stamps, read_run_bag(short_bag).tracks['vessel_3'].stamp_ns)
-    # 2 s of data at 4x: at least 0.5 s of wall time from the first to the last message
-    assert got[-1][1] - got[0][1] >= 0.9 * 2.0 / 4.0
+    # Message i goes out at its stamp / rate_factor after the replay starts, never earlier:
+    # a hard bound from the last moment nothing had been published.
+    due = (np.array(stamps) - stamps[0]) / 1e9 / rate_factor
+    lateness = np.array([t for _, t in got]) - before_play - due
+    assert lateness.min() >= 0.0, lateness.min()
+    # ... and on time, in terms of the pace the machine reached: when the flat-out replay
+    # needs at most half the schedule, the real-time one ends within a quarter of the
+    # schedule plus the flat-out time after its last due time. A player that ignored
+    # rate_factor (2 s instead of 4 s: early) or misread it (8 s; 1 s) misses these by far;
+    # when the machine needs more than half the schedule for the work itself, the late side
+    # is not measurable (skipped, counted).
+    span = got[-1][1] - got[0][1]
+    if work_s > due[-1] / 2:
+        skip_realtime(f'bag_player at {rate_factor:g}x: the flat-out replay took {work_s:.3f} '
+                      f's, more than half the {due[-1]:g} s schedule')
+    assert span <= 1.25 * due[-1] + work_s, (span, due[-1], work_s)
 
 
 @pytest.mark.parametrize('params, needle', [

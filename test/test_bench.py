@@ -7,6 +7,7 @@ import sys
 import time
 
 import pytest
+from conftest import graph_timeout
 
 from vessel_formation.cli import bench
 
@@ -49,6 +50,7 @@ def test_process_memory_sees_the_children_and_their_labels() -> None:
                          'observer']) == bench.WRAPPER
 
 
+@pytest.mark.timeout(graph_timeout(0.5, runs=5, processes=True, extra_s=10.0))
 def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
     """N = 3 for half a simulated second in every mode; JSON keys present, numbers > 0."""
     code = bench.main(['--domain', str(ros_domain), '--repeat', '1', '--pairs', '50',

@@ -179,8 +179,10 @@ def test_in_process_run_refuses_loss_and_kills() -> None:
 
 # ------------------------------------------------------------------------ the node graph
 
-rclpy = pytest.importorskip('rclpy')
-from conftest import spin_until  # noqa: E402
+# rclpy is a pinned dependency: without it this module fails to import (loudly), rather than
+# skipping the ROS-free tests above with the node tests
+import rclpy  # noqa: E402,F401
+from conftest import graph_timeout, spin_while_progressing  # noqa: E402
 from test_nodes import graph, make_nodes  # noqa: E402,F401 (fixture)
 
 from vessel_formation.nodes.base import EXIT_KILLED, EXIT_TIMEOUT  # noqa: E402
@@ -190,6 +192,11 @@ def _by_name(nodes: list[Any], vessel: str, role: str) -> Any:
     return next(n for n in nodes if n.vessel == vessel and n.engine.role == role)
 
 
+def _steps(nodes: list[Any]) -> int:
+    return sum(n.engine.k for n in nodes)
+
+
+@pytest.mark.timeout(graph_timeout(4.0, rate_factor=2.0))
 def test_realtime_graph_survives_lost_late_duplicated_and_reordered_messages(
         graph, tmp_path) -> None:
     duration = 4.0
@@ -198,14 +205,16 @@ def test_realtime_graph_survives_lost_late_duplicated_and_reordered_messages(
         '/vessel_3/odom': {'delay_s': 0.02, 'jitter_s': 0.02},
         '/vessel_1/control_wrench': {'duplicate': 0.1, 'reorder': 0.1}}}, duration)
     nodes, col, ex = graph(path, mode='realtime', rate_factor=2.0)
-    assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
+    assert spin_while_progressing(ex, lambda: all(n.finished for n in nodes),
+                                  lambda: _steps(nodes))
     assert [n.exit_code for n in nodes] == [0] * len(nodes)
     n_samples = round(duration * 100) + 1
     sim2 = _by_name(nodes, 'vessel_2', 'vessel_sim')
     c2 = sim2.link.counts
     assert 0.05 * n_samples < c2['dropped'] < 0.2 * n_samples
-    spin_until(ex, lambda: max(col.got[('vessel_2', 'odom')], default=0)
-               >= round(duration * 1e9), 5.0)
+    spin_while_progressing(ex, lambda: max(col.got[('vessel_2', 'odom')], default=0)
+                           >= round(duration * 1e9), lambda: len(col.got[('vessel_2', 'odom')]),
+                           5.0)
     # every sample that was not dropped arrived (the last one is never faulted)
     assert len(col.got[('vessel_2', 'odom')]) == c2['published'] + 1 - c2['dropped']
     ctrl1 = _by_name(nodes, 'vessel_1', 'formation_controller')
@@ -214,30 +223,43 @@ def test_realtime_graph_survives_lost_late_duplicated_and_reordered_messages(
     dup = sum(v for k, v in sim1.rejected.items() if 'control_wrench' in k)
     assert dup >= ctrl1.link.counts['duplicated'] // 2      # counted, not applied twice
     assert _by_name(nodes, 'vessel_3', 'vessel_sim').link.counts['delayed'] > 0
-    # the estimates stay finite and bounded after 2 s: a gap can spike an estimate by the
-    # command change it hides (the observer assumes the newest command held over the gap),
-    # never beyond what the saturated commands and the disturbance add up to; typically the
-    # error stays small
+    # The estimates stay finite and close after 2 s. The observer takes the command in force
+    # as the simulator applies it (the newest one held); a gap in what it hears -- a dropped
+    # or late odometry sample, a reordered command -- makes it step with a command that
+    # differs from the applied one by at most the change of the command over the gap, and
+    # the estimate moves by about that difference. The gaps these faults make are short: a
+    # 10 % drop runs to 10 steps in a row with probability 1e-10, delays are at most
+    # (0.02 + 0.02) s = 4 steps, a reordered command is held one message. So the error stays
+    # below the command's largest change over GAP_STEPS steps (measured from the commands of
+    # this very run) on top of the estimate's ordinary error (its median bound, 0.2 pi). A
+    # broken hold (zero or a stale command assumed) or a wrong step (time step, sample
+    # pairing) gives errors of the size of the command itself, N rather than mN.
+    gap_steps = 10
     scenario = load_scenario(path)
-    ceiling = float(np.linalg.norm(scenario.controller.tau_max))
     for v in scenario.vessels:
         est, true = col.got[(v, 'disturbance_estimate')], col.got[(v, 'disturbance_true')]
         late = [s for s in est if s >= 2e9 and s in true]
         assert late and all(np.isfinite(est[s]).all() for s in late)
         err = [float(np.linalg.norm(est[s] - true[s])) for s in late]
         pi = scenario.vessels[v].disturbance_bound
-        assert max(err) < ceiling + pi, v
+        cmd = np.array(col.series(v, 'control_wrench'))[200 - gap_steps:]   # t >= 2 s - gap
+        change = float(np.linalg.norm(cmd[gap_steps:] - cmd[:-gap_steps], axis=1).max())
+        assert max(err) < change + 0.2 * pi, (v, max(err), change)
         assert float(np.median(err)) < 0.2 * pi, (v, float(np.median(err)))
     obs2 = _by_name(nodes, 'vessel_2', 'observer')
     assert obs2.engine.k > n_samples - 1 - c2['dropped'] // 2   # gaps were steps, not stalls
 
 
+@pytest.mark.timeout(graph_timeout(3.0, rate_factor=2.0, extra_s=2.0))
 def test_realtime_graph_outlives_a_killed_simulator_and_reports_it(graph, tmp_path) -> None:
     path = write_paper_with(tmp_path, {'kill': [{'node': '/vessel_3/vessel_sim',
                                                   'at_s': 1.0}], 'hold_timeout_s': 0.3}, 3.0)
     nodes, _, ex = graph(path, collect=False, mode='realtime', rate_factor=2.0,
                          input_timeout_s=2.0)
-    assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
+    # (vessel_3's nodes stop stepping for input_timeout_s before they give up: a stall of
+    # more than that is not progress)
+    assert spin_while_progressing(ex, lambda: all(n.finished for n in nodes),
+                                  lambda: (_steps(nodes), sum(n.finished for n in nodes)))
     codes = {(n.vessel, n.engine.role): n.exit_code for n in nodes}
     assert codes.pop(('vessel_3', 'vessel_sim')) == EXIT_KILLED
     # vessel_3's own injector, observer and controller have no odometry to run on: they give
@@ -247,20 +269,27 @@ def test_realtime_graph_outlives_a_killed_simulator_and_reports_it(graph, tmp_pa
         waiting = _by_name(nodes, 'vessel_3', role).engine.missing()
         assert [k.topic for k, _ in waiting] == ['/vessel_3/odom']
     assert set(codes.values()) == {0}
-    # vessel_2 hears vessel_3: it held its command for hold_timeout_s, then commanded zero
+    # vessel_2 hears vessel_3: it held its command for hold_timeout_s, then commanded zero.
+    # Counted in steps (stamps), not wall time: vessel_3's last odometry is stamped 0.99 s
+    # (it dies at its 1.00 s step); held() accepts it up to 0.3 s old, so the controller
+    # computes normally up to 1.29 s, holds that command for 0.3 s more (1.30 ... 1.59 s:
+    # 30 steps), and commands zero from 1.60 s to the end (3.00 s: 141 steps).
+    rate = load_scenario(path).rate_hz
+    hold_steps, kill_step, n_steps = round(0.3 * rate), round(1.0 * rate), round(3.0 * rate)
     degraded = _by_name(nodes, 'vessel_2', 'formation_controller').engine.degraded
     held = degraded['command held: neighbour odometry stale']
     zero = degraded['zero command: neighbour odometry stale beyond the hold']
-    assert 20 <= held <= 40 and zero > 50
+    assert (held, zero) == (hold_steps, n_steps - (kill_step - 1) - 2 * hold_steps), degraded
 
 
 # ------------------------------------------------------------------------ separate processes
 
 def _script(args: list[str], domain: int) -> Any:
     from test_run_formation import _run, _tagged_env
-    return _run(args, _tagged_env(domain)[0], timeout=180)
+    return _run(args, *_tagged_env(domain))
 
 
+@pytest.mark.timeout(graph_timeout(3.0, processes=True, extra_s=5.0))   # + --timeout 3
 def test_lockstep_kill_stops_the_run_clearly_with_a_complete_bag(tmp_path, ros_domain) -> None:
     from vessel_formation.bag import read_run_bag
     path = write_paper_with(tmp_path, {'kill': [{'node': '/vessel_2/formation_controller',
@@ -285,6 +314,7 @@ def test_lockstep_kill_stops_the_run_clearly_with_a_complete_bag(tmp_path, ros_d
     assert np.abs(t2.eta - ref['vessel_2'].eta[:n]).max() <= 1e-12  # psi via the quaternion
 
 
+@pytest.mark.timeout(graph_timeout(3.0, processes=True, rate_factor=2.0))
 def test_realtime_faulty_run_records_a_readable_bag_in_stamp_order(tmp_path, ros_domain
                                                                    ) -> None:
     from vessel_formation.bag import read_run_bag

@@ -38,7 +38,7 @@ from vessel_formation.nodes import cdr
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec
 from vessel_formation.scenario import load_scenario, scenario_from_config
 from vessel_formation.simulation import run_scenario
-from vessel_formation.validate import (MAX_YAML_BYTES, MAX_YAML_DEPTH, as_vector,
+from vessel_formation.validate import (MAX_YAML_BYTES, MAX_YAML_DEPTH, as_float, as_vector,
                                        load_yaml_text)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,6 +48,33 @@ PERIOD = 10_000_000            # [ns]
 N_STEPS = 50
 BAD_NUMBERS = [math.nan, math.inf, -math.inf, 1e300]
 ERROR_LINE_MAX = 600           # an error message is one readable line, not a dump
+
+
+def best_time(fn: Callable[[], Any], repeat: int = 3) -> float:
+    """The shortest of ``repeat`` wall times [s] of ``fn()`` (the one least disturbed by
+    other load on the machine)."""
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def assert_cheaper(refusal: Callable[[], Any], reference: Callable[[], Any], factor: float,
+                   what: str) -> None:
+    """``refusal`` costs less than ``factor`` times ``reference``, both timed here and now.
+
+    "Refused quickly" is a claim about work, not about this machine: a hostile input must be
+    refused for less than the cost of accepting the largest allowed one (or of reading an
+    intact file), so the check holds on a machine of any speed and under any load; an
+    implementation that processed the hostile size first costs orders of magnitude more.
+    """
+    t_ref = best_time(reference)
+    t_refusal = best_time(refusal)
+
+    assert t_refusal < factor * t_ref, \
+        f'{what}: refused in {t_refusal:.4f} s, the reference took {t_ref:.4f} s'
 
 
 def one_line(text: str) -> str:
@@ -60,7 +87,9 @@ def one_line(text: str) -> str:
 
 # ============================================================================ node inputs
 
-rclpy = pytest.importorskip('rclpy')
+# rclpy is a pinned dependency: without it this module fails to import (loudly), rather than
+# skipping the ROS-free sections below with the node tests
+import rclpy  # noqa: E402
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
@@ -503,12 +532,11 @@ def _with(cfg: dict[str, Any], dotted: str, value: Any) -> dict[str, Any]:
     return out
 
 
-def load_error(path: Path, timeout_s: float = 10.0) -> ConfigError:
-    """load_scenario's ConfigError for ``path``: one line, naming the file, within time."""
-    t0 = time.monotonic()
+def load_error(path: Path) -> ConfigError:
+    """load_scenario's ConfigError for ``path``: one line, naming the file (a load that hangs
+    fails at the test's time cap)."""
     with pytest.raises(ConfigError) as info:
         load_scenario(path)
-    assert time.monotonic() - t0 < timeout_s
     text = one_line(str(info.value))
     assert text.startswith(f'{path}: ')
     return info.value
@@ -554,10 +582,14 @@ def test_wrong_types_name_file_field_and_value(tmp_path: Path, paper_cfg, where:
 
 def test_huge_vector_is_refused_with_a_short_message(paper_cfg) -> None:
     cfg = _with(paper_cfg, 'vessels.vessel_1.initial.nu', [0.0] * 10**6)
-    t0 = time.monotonic()
     with pytest.raises(ConfigError) as info:
         scenario_from_config(cfg, source='mem.yaml')
-    assert time.monotonic() - t0 < 5.0
+    # refused for less than half of what validating each of the million items costs: they
+    # are counted, not each checked (nor all printed)
+    huge = cfg['vessels']['vessel_1']['initial']['nu']
+    assert_cheaper(lambda: pytest.raises(ConfigError, scenario_from_config, cfg,
+                                         source='mem.yaml'),
+                   lambda: [as_float(x, 'f') for x in huge], 0.5, 'a million-element vector')
     text = one_line(str(info.value))
     assert 'vessels.vessel_1.initial.nu: must have 3 elements' in text
     assert '1000000 items' in text
@@ -578,12 +610,15 @@ def _sines(n_terms: int) -> dict[str, Any]:
 
 
 def test_sum_of_sines_with_a_million_terms_is_refused_quickly() -> None:
-    t0 = time.monotonic()
     with pytest.raises(ConfigError, match=f'at most {MAX_SINE_TERMS} terms') as info:
         disturbance_from_config(_sines(10**6))
-    assert time.monotonic() - t0 < 2.0
     assert info.value.field == 'disturbance.axes[0].terms' and info.value.value == 10**6
     disturbance_from_config(_sines(MAX_SINE_TERMS))        # the limit itself is allowed
+    # quickly: for less than accepting the limit costs (parsing 10**6 terms first would cost
+    # 1000 times that)
+    assert_cheaper(lambda: pytest.raises(ConfigError, disturbance_from_config, _sines(10**6)),
+                   lambda: disturbance_from_config(_sines(MAX_SINE_TERMS)), 1.0,
+                   'a million sine terms')
 
 
 def test_random_disturbance_with_a_billion_components_is_refused() -> None:
@@ -670,15 +705,16 @@ def test_merge_keys_and_plain_aliases_still_work() -> None:
     assert out['tsmo'] == {'ke1': 275, 'ke2': 50} and out['again'] == out['base']
 
 
+@pytest.mark.timeout(30)     # a blocking open() or an endless read fails here, not hangs
 def test_directory_fifo_and_device_are_refused_without_blocking(tmp_path: Path) -> None:
     folder = tmp_path / 'dir.yaml'
     folder.mkdir()
     assert 'a directory' in str(load_error(folder))
     fifo = tmp_path / 'fifo.yaml'
     os.mkfifo(fifo)                        # open() on a FIFO would block for ever
-    assert 'not a regular file' in str(load_error(fifo, timeout_s=2.0))
+    assert 'not a regular file' in str(load_error(fifo))
     dev = Path('/dev/zero')                # endless
-    assert 'not a regular file' in str(load_error(dev, timeout_s=2.0))
+    assert 'not a regular file' in str(load_error(dev))
 
 
 def test_unreadable_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -725,10 +761,12 @@ def test_model_file_contents_are_not_echoed(tmp_path: Path) -> None:
 
 def test_model_file_alias_bomb(tmp_path: Path) -> None:
     _write(tmp_path, _bomb(9) + 'M: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n', 'bomb.yaml')
-    t0 = time.monotonic()
     with pytest.raises(ConfigError, match='once aliases are expanded'):
         model_from_config({'file': 'bomb.yaml'}, source=str(tmp_path / 'scenario.yaml'))
-    assert time.monotonic() - t0 < 5.0
+    # refused for less than loading the paper scenario costs (expanding 9**10 nodes: never)
+    assert_cheaper(lambda: pytest.raises(ConfigError, model_from_config, {'file': 'bomb.yaml'},
+                                         source=str(tmp_path / 'scenario.yaml')),
+                   lambda: load_scenario(PAPER), 1.0, 'an alias bomb')
 
 
 # ============================================================================ bags
@@ -840,9 +878,10 @@ def test_corrupt_metadata_yaml(paper_bag: Path, tmp_path: Path, capsys, content,
                                needle: str) -> None:
     bag, _ = copy_bag(paper_bag, tmp_path / 'bag')
     _write(bag, content(), 'metadata.yaml')
-    t0 = time.monotonic()
     every_reader_refuses(bag, needle, capsys, tmp_path)
-    assert time.monotonic() - t0 < 30.0
+    # every reader together refuses for less than one read of the intact bag costs
+    assert_cheaper(lambda: every_reader_refuses(bag, needle, capsys, tmp_path),
+                   lambda: read_run_bag(paper_bag), 1.0, 'a corrupt metadata.yaml')
 
 
 def flip_in_chunk(mcap: Path, which: int = 0) -> None:

@@ -9,6 +9,7 @@ both wait for each other. Needs root (CAP_NET_ADMIN, CAP_SYS_ADMIN): skipped oth
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import graph_timeout
 
 from vessel_formation.bag import RunBag, read_run_bag
 from vessel_formation.cli.run_plan import parse_vessels, plan
@@ -34,11 +36,19 @@ SCRIPT = ROOT / 'scripts' / 'run_formation.sh'
 FIELDS = ('eta', 'nu', 'tau', 'tau_d', 'tau_hat')
 DURATION_S = 2.0
 N_SAMPLES = 201                     # 2 s at the scenario's 100 Hz, t = 0 included
-#: this file's ROS domains (30-39 are reserved for it); inside a namespace they cannot collide
-DOMAIN_REFERENCE, DOMAIN_SUBNET, DOMAIN_PEERS, DOMAIN_LOCAL, DOMAIN_A, DOMAIN_B = range(30, 36)
 RUN_TIMEOUT_S = 240.0
 #: a host runs as `sh -c` in its namespace: private /dev/shm first, then the command
 PRIVATE_SHM = 'mount -t tmpfs -o size=256m vf_shm /dev/shm && exec "$@"'
+
+
+@contextlib.contextmanager
+def _domains(n: int) -> Iterator[list[int]]:
+    """``n`` ROS domain ids reserved through domain_coordinator, as every test here does (the
+    root-namespace runs share this machine's DDS with other test runs)."""
+    import domain_coordinator
+
+    with contextlib.ExitStack() as stack:
+        yield [int(stack.enter_context(domain_coordinator.domain_id())) for _ in range(n)]
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess:
@@ -200,7 +210,8 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> RunBag:
     """The same scenario run on one host (root namespace, discovery on localhost)."""
     out = tmp_path_factory.mktemp('multihost') / 'single_host'
     tag = uuid.uuid4().hex
-    (res,) = _run_all([(_script('--out', str(out)), _env(DOMAIN_REFERENCE, tag))])
+    with _domains(1) as (domain,):
+        (res,) = _run_all([(_script('--out', str(out)), _env(domain, tag))])
     assert res.returncode == 0, res.stderr[-3000:]
     return read_run_bag(out)
 
@@ -233,8 +244,8 @@ def test_run_plan_lists_only_the_chosen_vessels_and_plans_the_whole_run() -> Non
     (['--vessels', 'vessel_1'], True, 'needs ROS_DOMAIN_ID set'),
 ])
 def test_script_rejects_bad_split_options(args: list[str], drop_domain: bool, message: str,
-                                          tmp_path: Path) -> None:
-    env = _env(DOMAIN_REFERENCE, uuid.uuid4().hex)
+                                          tmp_path: Path, ros_domain: int) -> None:
+    env = _env(ros_domain, uuid.uuid4().hex)
     if drop_domain:
         del env['ROS_DOMAIN_ID']
     res = subprocess.run(_script(*args), env=env, capture_output=True, text=True, timeout=60,
@@ -246,19 +257,20 @@ def test_script_rejects_bad_split_options(args: list[str], drop_domain: bool, me
 # ------------------------------------------------------------------------------ two hosts
 
 @pytest.mark.parametrize('discovery', ['subnet_multicast', 'localhost_static_peers'])
+@pytest.mark.timeout(graph_timeout(DURATION_S, runs=2, processes=True))   # + the reference
 def test_split_run_across_two_hosts_equals_the_single_host_run(
         discovery: str, two_hosts: tuple[Host, Host], reference: RunBag,
-        tmp_path: Path) -> None:
+        tmp_path: Path, ros_domain: int) -> None:
     a, b = two_hosts
     tag = uuid.uuid4().hex
     if discovery == 'subnet_multicast':
         # multicast SPDP over the veth; UDP only (shared memory cannot span two machines)
-        env_a = env_b = _env(DOMAIN_SUBNET, tag, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET',
+        env_a = env_b = _env(ros_domain, tag, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET',
                              FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
     else:
         # no multicast at all: each host names the other
-        env_a = _env(DOMAIN_PEERS, tag, ROS_STATIC_PEERS=b.address)
-        env_b = _env(DOMAIN_PEERS, tag, ROS_STATIC_PEERS=a.address)
+        env_a = _env(ros_domain, tag, ROS_STATIC_PEERS=b.address)
+        env_b = _env(ros_domain, tag, ROS_STATIC_PEERS=a.address)
     out = tmp_path / 'split'
     rx_before = a.rx_bytes()
     res_a, res_b = _run_all([
@@ -274,11 +286,12 @@ def test_split_run_across_two_hosts_equals_the_single_host_run(
     assert _wait_gone(tag) == []
 
 
+@pytest.mark.timeout(graph_timeout(0.0, processes=True, extra_s=2 * 15.0))   # startup timeouts
 def test_split_run_without_widened_discovery_fails_cleanly_on_both_hosts(
-        two_hosts: tuple[Host, Host], tmp_path: Path) -> None:
+        two_hosts: tuple[Host, Host], tmp_path: Path, ros_domain: int) -> None:
     a, b = two_hosts
     tag = uuid.uuid4().hex
-    env = _env(DOMAIN_LOCAL, tag)            # LOCALHOST: neither host can see the other
+    env = _env(ros_domain, tag)            # LOCALHOST: neither host can see the other
     startup = ('--startup-timeout', '15')    # room for 8 node processes to start on 2 cores
     res_a, res_b = _run_all([
         (a.argv(*_script('--vessels', 'vessel_1', '--out', str(tmp_path / 'never'),
@@ -306,11 +319,14 @@ def test_split_run_without_widened_discovery_fails_cleanly_on_both_hosts(
 
 # ------------------------------------------------------------------------------ two domains
 
+@pytest.mark.timeout(graph_timeout(DURATION_S, runs=3, processes=True))   # + the reference
 def test_two_domains_at_once_do_not_interfere(reference: RunBag, tmp_path: Path) -> None:
     tag = uuid.uuid4().hex
     outs = [tmp_path / 'domain_a', tmp_path / 'domain_b']
-    results = _run_all([(_script('--out', str(outs[0])), _env(DOMAIN_A, tag)),
-                        (_script('--out', str(outs[1])), _env(DOMAIN_B, tag))])
+    with _domains(2) as (domain_a, domain_b):
+        assert domain_a != domain_b
+        results = _run_all([(_script('--out', str(outs[0])), _env(domain_a, tag)),
+                            (_script('--out', str(outs[1])), _env(domain_b, tag))])
     for res in results:
         assert res.returncode == 0, res.stderr[-3000:]
     for out in outs:        # a cross-talking run would see duplicate stamps or 26 nodes

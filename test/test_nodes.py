@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from conftest import spin_until
+from conftest import PaceProbe, check_steps_follow_the_probe, graph_timeout, spin_until
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -43,6 +43,8 @@ class Collector:
     def __init__(self, ctx: Any, vessels: list[str]) -> None:
         self.node = rclpy.create_node('collector', context=ctx)
         self.got: dict[tuple[str, str], dict[int, Any]] = {}
+        #: steady wall time [s] each sample arrived, by stamp
+        self.when: dict[tuple[str, str], dict[int, float]] = {}
         self.subs = []
         for v in vessels:
             self._sub(v, ODOM, Odometry, decode_odometry)
@@ -55,10 +57,12 @@ class Collector:
 
     def _sub(self, v: str, role: str, cls: type, decode: Any) -> None:
         store = self.got.setdefault((v, role), {})
+        when = self.when.setdefault((v, role), {})
 
         def cb(data: bytes) -> None:
             stamp, value, _ = decode(data)        # the nodes' own decoders
             store[stamp] = value
+            when.setdefault(stamp, time.monotonic())
         self.subs.append(self.node.create_subscription(cls, f'/{v}/{role}', cb, DATA_QOS,
                                                        raw=True))
 
@@ -247,8 +251,28 @@ def test_parameters_are_declared_with_descriptions(ros_context) -> None:
         node.destroy_node()
 
 
+def realtime_pace_checks(col: Collector, probe: PaceProbe, t0: float, wall: float,
+                         n_steps: int, period_s: float, rate_factor: float) -> None:
+    """The leader's simulator stepped at ``rate_factor`` x real time, bounded from both sides:
+    never faster (each step waits for a tick of period / rate_factor: a hard lower bound on
+    the wall time), and once per tick the machine delivered at that rate (the probe), so a
+    simulator that ignored rate_factor or ran flat out fails on any machine."""
+    tick_s = period_s / rate_factor
+    # the first tick after start-up may have been due up to one tick before it
+    assert wall >= (n_steps - 2) * tick_s, (wall, n_steps, tick_s)
+    when = col.when[('vessel_1', ODOM)]
+    stamps = sorted(when)
+    assert len(stamps) == n_steps + 1
+    t_first, t_last = when[stamps[1]], when[stamps[-1]]     # from the first tick to the end
+    assert t0 <= t_first < t_last
+    check_steps_follow_the_probe(n_steps - 1, probe, t_first, t_last, '/vessel_1/vessel_sim')
+
+
+@pytest.mark.timeout(graph_timeout(1.0, rate_factor=4.0))
 def test_realtime_mode_paces_on_the_wall_clock_and_publishes_clock(graph, ros_context) -> None:
-    nodes, col, ex = graph(duration_s=1.0, mode='realtime', rate_factor=4.0)
+    rate_factor = 4.0
+    nodes, col, ex = graph(duration_s=1.0, mode='realtime', rate_factor=rate_factor)
+    probe = PaceProbe(ros_context, ex, 0.01 / rate_factor)
     sim_time = rclpy.create_node('sim_time_user', context=ros_context,
                                  parameter_overrides=[Parameter('use_sim_time', value=True)])
     ex.add_node(sim_time)
@@ -265,16 +289,17 @@ def test_realtime_mode_paces_on_the_wall_clock_and_publishes_clock(graph, ros_co
     assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
     wall = time.monotonic() - t0
     assert [n.exit_code for n in nodes] == [0] * len(nodes)
-    # 1 s simulated at 4x: at least 0.25 s of wall time once running (start-up comes on top)
-    assert wall >= 0.25
     # a use_sim_time consumer follows /clock, which only the leader's simulator publishes
     assert seen and max(seen) >= 0.9e9 and seen == sorted(seen)
     pubs = nodes[0].get_publishers_info_by_topic('/clock')
     assert [(p.node_namespace, p.node_name) for p in pubs] == [('/vessel_1', 'vessel_sim')]
-    spin_until(ex, lambda: len(col.got[('vessel_2', ODOM)]) == 101, 5.0)
+    spin_until(ex, lambda: len(col.got[('vessel_2', ODOM)]) == 101
+               and len(col.got[('vessel_1', ODOM)]) == 101, 5.0)
     assert len(col.got[('vessel_2', ODOM)]) == 101
     est = np.array(col.series('vessel_2', 'disturbance_estimate'))
     assert np.all(np.isfinite(est)) and np.abs(est).max() < 100.0
     tick.cancel()
     ex.remove_node(sim_time)
     sim_time.destroy_node()
+    realtime_pace_checks(col, probe, t0, wall, 100, 0.01, rate_factor)     # last: may skip
+    probe.close()

@@ -1,15 +1,19 @@
 """End to end: scripts/run_formation.sh starts every node with `ros2 run`, one process each."""
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
 import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from conftest import graph_timeout
 
 from vessel_formation.bag import read_run_bag
 from vessel_formation.cli import simulate
@@ -53,19 +57,73 @@ def _wait_gone(tag: str, timeout_s: float) -> list[int]:
     return _processes_with(tag)
 
 
-def _run(args: list[str], env: dict[str, str], timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run(['bash', str(SCRIPT), *args], env=env, capture_output=True,
-                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+def _cmdlines(pids: list[int]) -> list[str]:
+    out = []
+    for pid in pids:
+        try:
+            out.append(f"{pid}: {(Path('/proc') / str(pid) / 'cmdline').read_bytes()!r}")
+        except OSError:
+            continue
+    return out
 
 
+def _kill_group(pgid: int, sig: int) -> None:
+    try:
+        os.killpg(pgid, sig)
+    except ProcessLookupError:          # the group is gone: nothing of it left
+        pass
+
+
+@contextlib.contextmanager
+def _started(args: list[str], env: dict[str, str], tag: str) -> Iterator[subprocess.Popen]:
+    """scripts/run_formation.sh in a process group (session) of its own, tagged ``tag``.
+
+    On the way out -- a failed assertion, a timeout and pytest-timeout's interruption
+    included -- the whole group is stopped (SIGTERM: the script stops its nodes; SIGKILL to the
+    group after 30 s), not only bash; then nothing of the run may be left: a tagged process
+    still alive 10 s later is killed and fails the test.
+    """
+    proc = subprocess.Popen(['bash', str(SCRIPT), *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            _kill_group(proc.pid, signal.SIGTERM)
+            try:
+                proc.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                _kill_group(proc.pid, signal.SIGKILL)
+                proc.communicate()
+        left = _wait_gone(tag, 10.0)
+        if left:
+            described = _cmdlines(left)
+            _kill_group(proc.pid, signal.SIGKILL)
+            for pid in left:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            raise AssertionError(f'processes of the run outlived it: {described}')
+
+
+def _run(args: list[str], env: dict[str, str], tag: str,
+         timeout: float | None = None) -> subprocess.CompletedProcess:
+    """Run scripts/run_formation.sh to its end (or ``timeout``); see :func:`_started`."""
+    with _started(args, env, tag) as proc:
+        out, err = proc.communicate(timeout=timeout)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+@pytest.mark.timeout(graph_timeout(1.0, runs=2, processes=True, extra_s=2.0))
 def test_script_run_equals_simulate_and_repeats_bit_for_bit(tmp_path: Path, ros_domain: int
                                                             ) -> None:
     env, tag = _tagged_env(ros_domain)
     a, b, ref = tmp_path / 'a', tmp_path / 'b', tmp_path / 'ref'
     for out in (a, b):
-        proc = _run([str(PAPER), '--duration', '1', '--out', str(out)], env)
+        proc = _run([str(PAPER), '--duration', '1', '--out', str(out)], env, tag)
         assert proc.returncode == 0, proc.stderr[-3000:]
-    assert _wait_gone(tag, 5.0) == []
     assert simulate.main([str(PAPER), '--duration', '1', '--out', str(ref), '--quiet']) == 0
     ra, rb, rr = (read_run_bag(p) for p in (a, b, ref))
     assert set(ra.tracks) == {'vessel_1', 'vessel_2', 'vessel_3'}
@@ -78,22 +136,16 @@ def test_script_run_equals_simulate_and_repeats_bit_for_bit(tmp_path: Path, ros_
     assert 'paper_formation' in ra.scenario_yaml
 
 
+@pytest.mark.timeout(graph_timeout(2.0, processes=True, extra_s=5.0))
 def test_sigint_stops_every_node_and_leaves_a_valid_bag(tmp_path: Path, ros_domain: int
                                                         ) -> None:
     env, tag = _tagged_env(ros_domain)
     out = tmp_path / 'cut'
-    proc = subprocess.Popen(['bash', str(SCRIPT), str(PAPER), '--duration', '600', '--out',
-                             str(out)], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-    try:
+    with _started([str(PAPER), '--duration', '600', '--out', str(out)], env, tag) as proc:
         _wait_progress(ros_domain, proc)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+        _, err = proc.communicate()
     assert proc.returncode == 130, err[-3000:]
-    assert _wait_gone(tag, 10.0) == [], 'no orphan processes'
     run = read_run_bag(out)                 # complete and valid after the interruption
     n = {v: t.stamp_ns.size for v, t in run.tracks.items()}
     assert min(n.values()) > 200          # it had got past t = 2 s on every vessel
@@ -117,7 +169,8 @@ def _wait_progress(domain: int, proc: subprocess.Popen, stamp_s: float = 2.0) ->
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
-        ok = spin_until(ex, lambda: newest[0] >= stamp_s or proc.poll() is not None, 120.0)
+        # no deadline of its own that assumes the machine's speed: the test's time cap bounds it
+        ok = spin_until(ex, lambda: newest[0] >= stamp_s or proc.poll() is not None, 3600.0)
     finally:
         ex.shutdown()
         node.destroy_node()
@@ -125,13 +178,11 @@ def _wait_progress(domain: int, proc: subprocess.Popen, stamp_s: float = 2.0) ->
     assert ok and proc.poll() is None, 'the run did not get going'
 
 
+@pytest.mark.timeout(graph_timeout(2.0, processes=True, extra_s=20.0))   # + the nodes' timeouts
 def test_killed_node_fails_the_run_with_a_report(tmp_path: Path, ros_domain: int) -> None:
     env, tag = _tagged_env(ros_domain)
-    proc = subprocess.Popen(['bash', str(SCRIPT), str(PAPER), '--duration', '600',
-                             '--timeout', '2', '--out', str(tmp_path / 'k')], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            stdin=subprocess.DEVNULL)
-    try:
+    with _started([str(PAPER), '--duration', '600', '--timeout', '2', '--out',
+                   str(tmp_path / 'k')], env, tag) as proc:
         _wait_progress(ros_domain, proc)
         victim = None
         for pid in _processes_with(tag):
@@ -144,32 +195,27 @@ def test_killed_node_fails_the_run_with_a_report(tmp_path: Path, ros_domain: int
                 victim = pid
         assert victim is not None
         os.kill(victim, signal.SIGKILL)
-        _, err = proc.communicate(timeout=90)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+        _, err = proc.communicate()
     assert proc.returncode != 0
     assert 'formation_controller failed' in err, err[-3000:]
     # the others report the missing input themselves and exit within the timeout
     assert 'waiting for /vessel_2/control_wrench' in err, err[-3000:]
     assert 'waiting for /vessel_2/odom' in err, err[-3000:]
-    assert _wait_gone(tag, 10.0) == []
     assert read_run_bag(tmp_path / 'k').tracks['vessel_2'].stamp_ns.size > 10
 
 
+@pytest.mark.timeout(graph_timeout(10.0, processes=True, extra_s=5.0))   # ~3 MB of bag
 def test_sigkilled_recorder_leaves_a_bag_that_bag_repair_restores(tmp_path: Path,
                                                                   ros_domain: int) -> None:
     from vessel_formation.bag import repair_bag, scan_mcap
 
     env, tag = _tagged_env(ros_domain)
     out = tmp_path / 'killed'
-    proc = subprocess.Popen(['bash', str(SCRIPT), str(PAPER), '--duration', '600', '--timeout',
-                             '2', '--out', str(out)], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-    try:
+    with _started([str(PAPER), '--duration', '600', '--timeout', '2', '--out', str(out)], env,
+                  tag) as proc:
         _wait_progress(ros_domain, proc)
-        deadline = time.monotonic() + 120   # until the recorder has flushed a few chunks
-        while time.monotonic() < deadline and proc.poll() is None and not any(
+        # until the recorder has flushed a few chunks (the test's time cap bounds the wait)
+        while proc.poll() is None and not any(
                 f.stat().st_size > 3_000_000 for f in tmp_path.glob('killed.partial-*/*/*.mcap')):
             time.sleep(0.2)
         recorder = [pid for pid in _processes_with(tag)
@@ -177,10 +223,7 @@ def test_sigkilled_recorder_leaves_a_bag_that_bag_repair_restores(tmp_path: Path
                     (Path('/proc') / str(pid) / 'cmdline').read_bytes()]
         assert len(recorder) == 1
         os.kill(recorder[0], signal.SIGKILL)
-        _, err = proc.communicate(timeout=90)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+        _, err = proc.communicate()
     assert proc.returncode != 0 and 'recorder failed' in err
     assert not out.exists()                          # the writer never got to close it
     partial = list(tmp_path.glob('killed.partial-*'))
@@ -194,7 +237,6 @@ def test_sigkilled_recorder_leaves_a_bag_that_bag_repair_restores(tmp_path: Path
     assert restored > 300 and set(run.tracks) == {'vessel_1', 'vessel_2', 'vessel_3'}
     assert sum(yaml_counts(out).values()) == complete
     assert sum(n for _, n in repaired.topics.values()) == complete
-    assert _wait_gone(tag, 10.0) == []
 
 
 def yaml_counts(bag: Path) -> dict[str, int]:
@@ -205,6 +247,7 @@ def yaml_counts(bag: Path) -> dict[str, int]:
             for t in info['topics_with_message_count']}
 
 
+@pytest.mark.timeout(graph_timeout(1.0, processes=True, extra_s=2.0))
 def test_process_per_vessel_gives_the_same_bag(tmp_path: Path, ros_domain: int) -> None:
     from vessel_formation.cli.run_plan import plan
     _, lines = plan(PAPER, duration_s=1.0, mode='lockstep', rate_factor=1.0,
@@ -213,9 +256,8 @@ def test_process_per_vessel_gives_the_same_bag(tmp_path: Path, ros_domain: int) 
     env, tag = _tagged_env(ros_domain)
     out, ref = tmp_path / 'per_vessel', tmp_path / 'ref'
     proc = _run([str(PAPER), '--duration', '1', '--out', str(out), '--process-per', 'vessel'],
-                env)
+                env, tag)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert _wait_gone(tag, 5.0) == []
     assert simulate.main([str(PAPER), '--duration', '1', '--out', str(ref), '--quiet']) == 0
     ra, rr = read_run_bag(out), read_run_bag(ref)
     for v in rr.tracks:
