@@ -17,7 +17,7 @@ from vessel_formation.observers import (ObserverPlugin, ObserverRegistry, Regist
                                         gain, read_gains_file)
 from vessel_formation.scenario import load_scenario, scenario_from_yaml
 from vessel_formation.simulation import run_scenario
-from vessel_formation.tuning import Criterion, coarse_grid, fine_grid
+from vessel_formation.tuning import Criterion, _key, coarse_grid, fine_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'
@@ -106,10 +106,15 @@ def test_search_grid_then_refinement_within_budget() -> None:
     ranges = {'ke1': (1.0, 1000.0), 'eps': (1e-4, 100.0)}
     pts, ratios = coarse_grid(ranges, 50)
     assert len(pts) == 25 and ratios['ke1'] == pytest.approx(1000 ** 0.25)
-    fine = fine_grid(pts[12], ratios, ranges, 25, {tuple(sorted(p.values())) for p in []})
-    assert 0 < len(fine) <= 25
+    seen = {_key(p) for p in pts}
+    fine = fine_grid(pts[12], ratios, ranges, 25, seen)
+    assert len(fine) == 25 and not seen & {_key(p) for p in fine}     # the budget, all new
     for p in fine:
-        assert pts[12]['ke1'] / ratios['ke1'] * (1 - 1e-12) <= p['ke1']
+        for k in ranges:
+            assert pts[12][k] / ratios[k] * (1 - 1e-12) <= p[k] <= pts[12][k] * ratios[k] * (
+                1 + 1e-12)
+    corner = fine_grid(pts[0], ratios, ranges, 25, seen)      # clipped at the range's edge
+    assert len(corner) == 25 and all(p['ke1'] >= 1.0 and p['eps'] >= 1e-4 for p in corner)
     assert len(coarse_grid({'L': (1e-3, 1e3)}, 1)[0]) == 1
     assert len(coarse_grid({'L': (1e-3, 1e3)}, 50)[0]) == 25
 

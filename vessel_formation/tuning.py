@@ -28,8 +28,9 @@ Samples before ``warmup_s`` are left out (the observer's transient). The rest is
 chosen on the others; it is not used for the choice, it says how stable the choice is).
 
 Search: a grid, logarithmic in each tunable gain over its range (the registration's
-``tune`` ranges), with about half the budget, then a finer logarithmic grid one coarse step
-either side of the best point with what is left. The budget counts gain sets per vessel.
+``tune`` ranges), with about half the budget, then what is left on a finer logarithmic grid
+one coarse step either side of the best point (nearest points first). The budget counts gain sets
+per vessel.
 """
 from __future__ import annotations
 
@@ -189,24 +190,30 @@ def coarse_grid(ranges: Mapping[str, tuple[float, float]], budget: int
 def fine_grid(best: Mapping[str, float], ratios: Mapping[str, float],
               ranges: Mapping[str, tuple[float, float]], budget: int,
               seen: set[tuple[float, ...]]) -> list[dict[str, float]]:
-    """A log-spaced grid one coarse step either side of ``best`` (within the ranges), at
-    most ``budget`` new points."""
-    d = len(ranges)
+    """At most ``budget`` new points (not in ``seen``) of a log-spaced grid one coarse step
+    either side of ``best`` (within the ranges): the coarsest such grid with at least
+    ``budget`` new points, nearest to ``best`` first (in log distance)."""
     if budget < 1:
         return []
-    per = int(math.floor(budget ** (1.0 / d) + 1e-9))
-    while per >= 2:
+    names = list(ranges)
+    new: list[dict[str, float]] = []
+    for per in range(3, budget + 4):
         axes = []
         for name, (lo, hi) in ranges.items():
             a, b = max(lo, best[name] / ratios[name]), min(hi, best[name] * ratios[name])
-            axes.append(np.geomspace(a, b, per + (per % 2 == 0)).tolist())   # odd: keeps best
-        names = list(ranges)
-        pts = [dict(zip(names, p)) for p in itertools.product(*axes)]
-        new = [p for p in pts if _key(p) not in seen]
-        if len(new) <= budget:
-            return new
-        per -= 1
-    return []
+            axes.append(np.geomspace(a, b, per).tolist() if b > a else [a])
+        new, keys = [], set(seen)
+        for p in itertools.product(*axes):
+            point = dict(zip(names, p))
+            if _key(point) not in keys:
+                keys.add(_key(point))
+                new.append(point)
+        if len(new) >= budget:
+            break
+
+    def dist(p: Mapping[str, float]) -> float:
+        return sum(math.log(p[k] / best[k]) ** 2 for k in names)
+    return sorted(new, key=dist)[:budget]
 
 
 def _key(point: Mapping[str, float]) -> tuple[float, ...]:
