@@ -166,7 +166,11 @@ class Allocator:
         w = np.ones(self.r) if weights is None else np.asarray(weights, dtype=float)
         self._winv_sqrt = 1.0 / np.sqrt(w)
         self._pinv: dict[tuple[bool, ...], np.ndarray] = {}
+        self._prow: dict[tuple[bool, ...], list[tuple[int, tuple[float, ...]]]] = {}
         self._all = (True,) * self.r
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
+        self._cols = [tuple(c) for c in self.B.T.tolist()]
+        self._brows = [tuple(r) for r in self.B.tolist()]
 
     def _p(self, free: tuple[bool, ...]) -> np.ndarray:
         p = self._pinv.get(free)
@@ -177,52 +181,69 @@ class Allocator:
             self._pinv[free] = p
         return p
 
+    def _rows(self, free: tuple[bool, ...]) -> list[tuple[int, tuple[float, ...]]]:
+        """(variable index, pseudo-inverse row) of the free variables, plain floats."""
+        rows = self._prow.get(free)
+        if rows is None:
+            idx = [i for i, x in enumerate(free) if x]
+            rows = list(zip(idx, (tuple(r) for r in self._p(free).tolist())))
+            self._prow[free] = rows
+        return rows
+
     def allocate(self, tau: Any) -> tuple[np.ndarray, bool]:
         """(f, saturated): extended forces inside their bounds for the wrench ``tau``."""
-        tau = np.asarray(tau, dtype=float)
-        sol = self._p(self._all) @ tau                  # the plain pseudo-inverse first
-        if bool(np.all(sol >= self.lower)) and bool(np.all(sol <= self.upper)):
-            return sol, False
-        f = np.zeros(self.r)
-        free = np.ones(self.r, dtype=bool)
-        saturated = False
-        for _ in range(self.r):
-            rest = tau - self.B[:, ~free] @ f[~free]
-            sol = self._p(tuple(free.tolist())) @ rest
-            lo, hi = self.lower[free], self.upper[free]
-            over = (sol < lo) | (sol > hi)
-            idx = np.flatnonzero(free)
-            if not over.any():
-                f[idx] = sol
-                break
-            saturated = True
-            f[idx] = np.clip(sol, lo, hi)
-            free[idx[over]] = False
-            if not free.any():
-                break
-        if saturated:
-            want = self.B @ (self._p(self._all) @ tau)   # the part the layout can produce
-            if np.any((self.B @ f) * want < -1e-9 * (1.0 + np.abs(want).max())):
-                f = self._scaled(tau)
-        return f, saturated
+        f, sat = self.allocate_floats(*(float(x) for x in tau))
+        return np.array(f), sat
 
-    def _scaled(self, tau: np.ndarray) -> np.ndarray:
-        """The pseudo-inverse solution scaled into the bounds (keeps the wrench direction)."""
-        f = self._p(self._all) @ tau
-        s = 1.0
-        for x, lo, hi in zip(f.tolist(), self.lower.tolist(), self.upper.tolist()):
-            if x > hi:
-                s = min(s, hi / x)
-            elif x < lo:
-                s = min(s, lo / x)
-        return np.clip(s * f, self.lower, self.upper)
+    def allocate_floats(self, t1: float, t2: float, t3: float) -> tuple[list[float], bool]:
+        """:meth:`allocate` in plain floats (it runs at every sample of every vessel)."""
+        lower, upper, cols = self._lower, self._upper, self._cols
+        full = [0.0] * self.r
+        for i, (a, b, c) in self._rows(self._all):      # the plain pseudo-inverse first
+            full[i] = a * t1 + b * t2 + c * t3
+        if all(lo <= x <= hi for x, lo, hi in zip(full, lower, upper)):
+            return full, False
+        f = [0.0] * self.r
+        free = [True] * self.r
+        for _ in range(self.r):
+            r1, r2, r3 = t1, t2, t3                     # the wrench left to the free ones
+            for j, fixed in enumerate(free):
+                if not fixed:
+                    b1, b2, b3 = cols[j]
+                    r1 -= b1 * f[j]
+                    r2 -= b2 * f[j]
+                    r3 -= b3 * f[j]
+            over = False
+            for i, (a, b, c) in self._rows(tuple(free)):
+                x = a * r1 + b * r2 + c * r3
+                if x < lower[i]:
+                    x, over = lower[i], True
+                    free[i] = False
+                elif x > upper[i]:
+                    x, over = upper[i], True
+                    free[i] = False
+                f[i] = x
+            if not over or not any(free):
+                break
+        # the part the layout can produce: never reverse a DOF of it
+        want = [sum(b * x for b, x in zip(row, full)) for row in self._brows]
+        got = [sum(b * x for b, x in zip(row, f)) for row in self._brows]
+        tol = 1e-9 * (1.0 + max(abs(w) for w in want))
+        if any(g * w < -tol for g, w in zip(got, want)):
+            scale = 1.0                                  # the pseudo-inverse, scaled in
+            for x, lo, hi in zip(full, lower, upper):
+                if x > hi:
+                    scale = min(scale, hi / x)
+                elif x < lo:
+                    scale = min(scale, lo / x)
+            f = [min(max(scale * x, lo), hi) for x, lo, hi in zip(full, lower, upper)]
+        return f, True
 
 
 class ThrusterBank:
     """The thrusters' state: first-order lag and rate limit per force variable.
 
-    The per-step work is written in plain floats (it runs at every sample of every vessel);
-    the allocation's saturated branch uses :class:`Allocator`'s numpy code."""
+    The per-step work is written in plain floats (it runs at every sample of every vessel)."""
 
     def __init__(self, layout: ThrusterLayout, period_s: float) -> None:
         var = layout.variables()
@@ -232,10 +253,7 @@ class ThrusterBank:
         self.decay = [math.exp(-period_s / v[7]) for v in var]
         self.max_step = [v[8] * period_s for v in var]
         self.f = [0.0] * len(var)
-        self._p = [tuple(row) for row in self.allocator._p(self.allocator._all).tolist()]
-        self._lower = self.allocator.lower.tolist()
-        self._upper = self.allocator.upper.tolist()
-        self._b = [tuple(row) for row in self.allocator.B.tolist()]
+        self._b = self.allocator._brows
         self.saturated_steps = 0
         self.steps = 0
 
@@ -243,11 +261,7 @@ class ThrusterBank:
         """Allocate the command, advance the thrusters one interval; returns the applied
         wrench [N, N, N m] held over that interval and whether allocation saturated."""
         t1, t2, t3 = (float(x) for x in tau_cmd)
-        cmd = [a * t1 + b * t2 + c * t3 for a, b, c in self._p]     # pseudo-inverse
-        sat = False
-        if any(x < lo or x > hi for x, lo, hi in zip(cmd, self._lower, self._upper)):
-            arr, sat = self.allocator.allocate(np.array([t1, t2, t3]))
-            cmd = arr.tolist()
+        cmd, sat = self.allocator.allocate_floats(t1, t2, t3)
         f = self.f
         for i, (c, dec, mx) in enumerate(zip(cmd, self.decay, self.max_step)):
             step = c + (f[i] - c) * dec - f[i]

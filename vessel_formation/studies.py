@@ -181,12 +181,20 @@ def with_sea_state(scenario: Scenario, preset: str) -> Scenario:
     return scenario_from_config(cfg, source=scenario.source)
 
 
-def sea_state_variants(base: Scenario, out: Path) -> list[Variant]:
-    """Every observer gain set x feed-forward off/on x sea state x velocity noise."""
+#: ``study sea_state --quick``: the gain sets kept when time is short (TSMO with both gain
+#: sets, the two comparators with their defaults)
+SEA_QUICK: tuple[tuple[str, str], ...] = (('tsmo', 'paper'), ('tsmo', 'noise'),
+                                          ('ftdo', 'default'), ('ecdo', 'default'))
+
+
+def sea_state_variants(base: Scenario, out: Path, *, quick: bool = False) -> list[Variant]:
+    """Every observer gain set x feed-forward off/on x sea state x velocity noise
+    (``quick``: only the gain sets of :data:`SEA_QUICK`)."""
     out_list = []
+    observers = [o for o in SEA_OBSERVERS if not quick or (o[0], o[1]) in SEA_QUICK]
     for sea in SEA_STATES:
         sc_sea = with_sea_state(base, sea)
-        for m, gset, gains in SEA_OBSERVERS:
+        for m, gset, gains in observers:
             for ff in (False, True):
                 for sigma in SEA_NOISE_LEVELS:
                     label = f'{sea}_{m}_{gset}_{"ff" if ff else "noff"}_s{sigma:.0e}'

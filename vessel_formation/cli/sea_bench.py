@@ -2,12 +2,13 @@
 
     sea_bench [--scenario config/sea_state_moderate.yaml] [--duration 10] [--repeat 5] [--json]
 
-Runs the scenario in process (``bench``'s core worker, every engine's step timed, each run in
-a fresh child process) as it is and with its ``environment:`` and ``actuators:`` sections
-removed (calm water, ideal actuators), alternating the two, and prints the median core step
-cost per vessel [us] of each, per role and in total, and their ratio. The budget (issue 12):
-the environment and the thrusters add at most 25 % to the core step cost per vessel. Quote
-it as measured side by side; on a shared machine absolute numbers vary, the ratio less.
+Runs the scenario in process (as ``bench``'s core row: every engine's step timed) as it is and
+with its ``environment:`` and ``actuators:`` sections removed (calm water, ideal actuators),
+alternating the two in one process, and prints the median core step cost per vessel [us] of
+each, per role and in total, and their ratio. Steps are timed in thread CPU time
+(``time.thread_time``), not wall time, so that a loaded machine's preemptions do not land in
+one run's numbers. The budget (issue 12): the environment and the thrusters add at most 25 %
+to the core step cost per vessel. On a shared machine absolute numbers vary, the ratio less.
 """
 from __future__ import annotations
 
@@ -15,17 +16,17 @@ import argparse
 import json
 import statistics
 import sys
-import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from vessel_formation.cli.bench import _worker
+from vessel_formation import simulation
 from vessel_formation.cli.common import run_main
 from vessel_formation.cli.paper_table import default_scenario
 from vessel_formation.errors import ConfigError
+from vessel_formation.lockstep import ENGINES, scenario_engines
+from vessel_formation.scenario import Scenario, scenario_from_config
 from vessel_formation.validate import read_yaml_file
 
 #: the budget: core step cost at sea / in calm water, per vessel
@@ -41,9 +42,37 @@ def build_parser() -> argparse.ArgumentParser:
                    help='a scenario with environment: (and actuators:) (default %(default)s)')
     p.add_argument('--duration', type=float, default=10.0, help='simulated time [s]')
     p.add_argument('--repeat', type=int, default=5, help='runs of each (medians quoted)')
-    p.add_argument('--domain', type=int, default=22, help='ROS domain of the child processes')
     p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
     return p
+
+
+def timed_run(scenario: Scenario) -> dict[str, float]:
+    """run_scenario with every engine's step timed in thread CPU time: us per vessel and
+    sample, per role and in total."""
+    spent = dict.fromkeys(ENGINES, 0.0)
+    engines = scenario_engines(scenario)
+    clock = time.thread_time
+
+    def timed(engine: Any) -> None:
+        step, role = engine._step, engine.role
+
+        def run(k: int) -> Any:
+            t0 = clock()
+            out = step(k)
+            spent[role] += clock() - t0
+            return out
+        engine._step = run
+    for engine in engines:
+        timed(engine)
+    simulation.scenario_engines = lambda sc: engines
+    try:
+        simulation.run_scenario(scenario)
+    finally:
+        simulation.scenario_engines = scenario_engines
+    per = (scenario.n_steps + 1) * len(scenario.vessels)
+    out = {role: 1e6 * t / per for role, t in spent.items()}
+    out['total'] = sum(out.values())
+    return out
 
 
 def _main(argv: list[str]) -> int:
@@ -57,17 +86,13 @@ def _main(argv: list[str]) -> int:
     cfg['scenario']['duration_s'] = float(args.duration)
     calm = {k: v for k, v in cfg.items() if k not in ('environment', 'actuators')}
     runs: dict[str, list[dict[str, float]]] = {'calm': [], 'sea': []}
-    with tempfile.TemporaryDirectory(prefix='sea_bench_') as tmp:
-        files = {}
-        for name, c in (('calm', calm), ('sea', cfg)):
-            files[name] = Path(tmp) / f'{name}.yaml'
-            files[name].write_text(yaml.safe_dump(c, sort_keys=False), encoding='utf-8')
-        for rep in range(args.repeat):
-            for name in ('calm', 'sea'):          # alternate: same load on both
-                print(f'sea_bench: {name}, run {rep + 1}/{args.repeat}', file=sys.stderr,
-                      flush=True)
-                out = _worker('core', files[name], args.domain)
-                runs[name].append(out['core_us_per_vessel_step'])
+    scenarios = {'calm': scenario_from_config(calm, source=str(args.scenario)),
+                 'sea': scenario_from_config(cfg, source=str(args.scenario))}
+    for rep in range(args.repeat):
+        for name in ('calm', 'sea'):              # alternate: same load on both
+            print(f'sea_bench: {name}, run {rep + 1}/{args.repeat}', file=sys.stderr,
+                  flush=True)
+            runs[name].append(timed_run(scenarios[name]))
     med = {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]}
            for name, rs in runs.items()}
     ratio = med['sea']['total'] / med['calm']['total']

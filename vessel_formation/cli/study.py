@@ -139,10 +139,10 @@ def study_sea_state(ctx: _Ctx) -> dict[str, Any]:
     given = ctx.args.scenario is not None and ctx.base.environment is not None
     sea = ctx.base if given else load_scenario(default_sea_scenario())
     base = st.study_base(sea, 'sea_state', ctx.args.duration)
-    variants = st.sea_state_variants(base, ctx.out / 'sea_state')
+    variants = st.sea_state_variants(base, ctx.out / 'sea_state', quick=ctx.args.quick)
     reports = ctx.run('sea_state', variants)
     runs = [read_run_bag(v.bag) for v in variants]
-    result = {**_meta(ctx, base), 'scenario': sea.source,
+    result = {**_meta(ctx, base), 'scenario': sea.source, 'quick': bool(ctx.args.quick),
               **st.sea_state_result(variants, reports, runs)}
     from vessel_formation.study_plots import plot_sea_overview, plot_sea_state
     plot_sea_state(ctx.out / 'figures' / 'sea_state.png', result)
@@ -268,6 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--domain-base', type=int, default=DEFAULT_DOMAIN_BASE,
                    help='graph runner: ROS_DOMAIN_ID of the first concurrent run (default '
                         '%(default)s; run j uses base + j)')
+    p.add_argument('--quick', action='store_true',
+                   help='sea_state: only TSMO (paper and noise-study gains), FTDO and ECDO '
+                        '(defaults)')
     p.add_argument('--force', action='store_true', help='replace existing bags in --out')
     p.add_argument('--json', action='store_true', help='print the results as one JSON object')
     p.add_argument('--quiet', action='store_true', help='no progress on stderr')
