@@ -6,7 +6,9 @@
 
   Why: with LOCALHOST discovery rmw_fastrtps (Jazzy) probes participant slots 0-31 only
   (maxInitialPeersRange 32), so past 32 processes on one host participants silently miss each
-  other. This UDPv4 transport, bound to the loopback interface only, probes 128 slots and
+  other. This UDPv4 transport, bound to the loopback interface only, probes 120 slots (the
+  most a domain's block of 250 ports holds: slot 120 and up would probe the next domain's
+  ports, and runs on neighbouring domains then saw each other; measured) and
   carries the data too: no shared-memory transport (measured no slower here, and Fast DDS
   2.14's shared-memory ports can hang a process for good in SharedMemManager::Port::
   regenerate_port after another process died holding the port's mutex; seen in a test run).
@@ -18,7 +20,7 @@
       <transport_descriptor>
         <transport_id>vessel_formation_loopback_udp</transport_id>
         <type>UDPv4</type>
-        <maxInitialPeersRange>128</maxInitialPeersRange>
+        <maxInitialPeersRange>120</maxInitialPeersRange>
         <interfaceWhiteList>
           <address>127.0.0.1</address>
         </interfaceWhiteList>

@@ -22,8 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'
 SCRIPT = ROOT / 'scripts' / 'run_formation.sh'
 FIELDS = ('eta', 'nu', 'tau', 'tau_d', 'tau_hat')
-#: a participant slot past rmw_fastrtps's 32 (LOCALHOST) that no test process takes
-HIGH_SLOT = 120
+#: a participant slot past rmw_fastrtps's 32 (LOCALHOST) that no test process takes (the
+#: profile probes slots 0-119: a domain's port block)
+HIGH_SLOT = 110
 #: RTPS parameter ids of the locators a participant announces (SPDP)
 LOCATOR_PIDS = {0x31: 'default unicast', 0x32: 'metatraffic unicast',
                 0x33: 'metatraffic multicast', 0x48: 'default multicast'}
@@ -68,7 +69,7 @@ def spdp_locators(datagram: bytes) -> list[tuple[str, int, str]]:
 def test_shipped_profile_announces_loopback_only_and_reaches_slots_past_32(ros_domain: int
                                                                              ) -> None:
     """A node started the way the run scripts start it announces only 127.0.0.1 (and shared
-    memory) and sends its announcement to participant slot 120 (rmw's own setting: 0-31)."""
+    memory) and sends its announcement to participant slot 110 (rmw's own setting: 0-31)."""
     env = _local_env(ros_domain)
     dds_profile.apply(env)
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
@@ -91,9 +92,9 @@ def test_shipped_profile_announces_loopback_only_and_reaches_slots_past_32(ros_d
     assert not [x for x in locators if 'multicast' in x[0]], locators
 
 
-def test_rmw_localhost_alone_would_announce_other_interfaces_or_not_reach_slot_120(
+def test_rmw_localhost_alone_does_not_reach_slot_110(
         ros_domain: int) -> None:
-    """Why the profile exists: without it no announcement reaches slot 120 (the 32-slot
+    """Why the profile exists: without it no announcement reaches slot 110 (the 32-slot
     limit), so a 33rd process of the host is never discovered."""
     port = 7400 + 250 * ros_domain + 10 + 2 * HIGH_SLOT
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:

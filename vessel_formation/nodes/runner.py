@@ -227,7 +227,7 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
         traceback.print_exc()
         status = 1
         return status
-    except Exception:                  # the process ends in `finally`: say why first
+    except Exception:  # noqa: BLE001 -- the process ends in `finally`: say why first
         traceback.print_exc()
         status = 1
         return status
