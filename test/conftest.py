@@ -64,20 +64,6 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
             'asked rate (see the skip reasons above)')
 
 
-def thread_demand_s() -> float:
-    """CPU demand of the calling thread so far [s]: time on a CPU plus time runnable but
-    waiting for one (/proc/thread-self/schedstat); only CPU time where that is missing.
-
-    Over a window, demand / wall near 1 means the thread never waited for anything but the
-    machine: it could not have gone faster.
-    """
-    try:
-        on_cpu, waiting = open('/proc/thread-self/schedstat').read().split()[:2]
-        return (int(on_cpu) + int(waiting)) / 1e9
-    except (OSError, ValueError):
-        return time.thread_time()
-
-
 class PaceProbe:
     """A steady wall-clock timer at the step period the nodes were asked for, spun by the same
     executor as the nodes: it counts the ticks the machine actually delivered at that rate.
@@ -101,11 +87,6 @@ class PaceProbe:
     def between(self, t0: float, t1: float) -> int:
         """Ticks delivered in the wall-time window [t0, t1]."""
         return sum(1 for t in self.ticks if t0 <= t <= t1)
-
-    def max_gap(self, t0: float, t1: float) -> float:
-        """The longest wall time [s] between two ticks in [t0, t1] (how late the machine ran)."""
-        inside = [t for t in self.ticks if t0 <= t <= t1]
-        return max((b - a for a, b in zip(inside, inside[1:])), default=float('inf'))
 
     def close(self) -> None:
         self.executor.remove_node(self.node)
