@@ -27,7 +27,7 @@ def test_graph_at_sea_equals_simulate_bit_for_bit(tmp_path: Path, ros_domain: in
     env, tag = _tagged_env(ros_domain)
     out, ref = tmp_path / 'graph', tmp_path / 'ref'
     proc = _run([str(scenario), '--duration', '1', '--out', str(out), '--process-per',
-                 'vessel'], env)
+                 'vessel'], env, tag)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert _wait_gone(tag, 5.0) == []
     assert simulate.main([str(scenario), '--duration', '1', '--out', str(ref), '--quiet']) == 0
