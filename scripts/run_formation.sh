@@ -58,6 +58,7 @@ fi
 
 # shellcheck source=scripts/lib/nodes.sh
 source "$ROOT/scripts/lib/nodes.sh"
+user_range=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}   # before the shipped profile maps it
 nodes_env "$ROOT"
 
 work="$(mktemp -d "${TMPDIR:-/tmp}/run_formation.XXXXXX")"
@@ -84,7 +85,7 @@ if [[ -z $nodes && -z $out ]]; then
 fi
 if [[ $split == true ]]; then   # say what this host starts and how it looks for the others
   here="${vessels:-no vessel}${out:+ + recorder}"
-  disc="ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE"
+  disc="ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$user_range"
   disc+="${ROS_STATIC_PEERS:+ ROS_STATIC_PEERS=$ROS_STATIC_PEERS}"
   echo "run_formation: split run, this host: $here; the rest joins from other hosts ($disc)" >&2
 fi
