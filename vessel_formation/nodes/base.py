@@ -88,6 +88,10 @@ READY_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                        history=HistoryPolicy.KEEP_LAST, depth=1000)   # readers: one per node
 
 
+#: last word of the start-up message that carries a node's digest before it is ready
+HELLO = 'hello'
+
+
 class StartBarrier:
     """Run-wide start without loss: DDS matching is asymmetric (a writer can see a reader
     before the reader sees the writer, and a volatile reader drops what came first), so each
@@ -95,9 +99,10 @@ class StartBarrier:
     both directions, and nobody publishes data before every node of the run has announced.
 
     The announcement is ``"<node> <scenario digest> <host>"`` (:func:`scenario_digest`; the
-    digest and host are left out where ``digest`` is None): a node that hears a digest other
-    than its own keeps the first such announcement in ``mismatch`` (the run must stop: its
-    nodes would compute different runs)."""
+    digest and host are left out where ``digest`` is None); at start each node also sends
+    ``"<node> <digest> <host> hello"``, which carries the digest only. A node that hears a
+    digest other than its own keeps the first such announcement in ``mismatch`` (the run
+    must stop: its nodes would compute different runs)."""
 
     def __init__(self, node: Node, expected_nodes: int, digest: str | None = None) -> None:
         self.node = node
@@ -110,11 +115,17 @@ class StartBarrier:
         self.mismatch: tuple[str, str, str] | None = None
         self._pub = node.create_publisher(String, READY_TOPIC, READY_QOS)
         node.create_subscription(String, READY_TOPIC, self._on_ready, READY_QOS)
+        if digest is not None:
+            # the digest goes out at once, not only with the ready announcement: a node that
+            # stops on a mismatch before it is connected must still be seen by the other side
+            self._pub.publish(String(data=f'{node.get_fully_qualified_name()} {digest} '
+                                          f'{self.host} {HELLO}'))
 
     def _on_ready(self, msg: String) -> None:
         name, *rest = msg.data.split(' ')
-        self.seen.add(name)
-        if (self.digest is not None and len(rest) == 2 and rest[0] != self.digest
+        if len(rest) != 3 or rest[2] != HELLO:      # a hello only carries the digest
+            self.seen.add(name)
+        if (self.digest is not None and len(rest) >= 2 and rest[0] != self.digest
                 and self.mismatch is None):
             self.mismatch = (name, rest[1], rest[0])
 

@@ -223,8 +223,7 @@ class RecorderNode(Node):
             self.barrier.update(not endpoint_gaps([], self.subscriptions_data))
         mismatch = self.barrier.mismatch_text()
         if mismatch is not None and self._t_last is None:
-            self.close(EXIT_BAD_PARAMETER, mismatch)
-            shutil.rmtree(self.bag_path, ignore_errors=True)   # nothing recorded: no bag
+            self.close(EXIT_BAD_PARAMETER, mismatch)     # removes the empty bag
             return
         now = self._now()
         if self._t_last is None:
@@ -255,8 +254,14 @@ class RecorderNode(Node):
             self.writer.close()
             self.writer = None
             total = sum(self.counts.values())
-            log = self.get_logger().info if code == EXIT_OK else self.get_logger().error
-            log(f'{why}: wrote {self.bag_path} ({total} messages)')
+            if total == 0 and self.barrier.mismatch is not None:
+                # the graph disagreed on the scenario and never ran (the other nodes may have
+                # stopped first and had this recorder stopped by signal): no bag of it
+                shutil.rmtree(self.bag_path, ignore_errors=True)
+                self.get_logger().error(f'{why}: {self.barrier.mismatch_text()}; no bag written')
+            else:
+                log = self.get_logger().info if code == EXIT_OK else self.get_logger().error
+                log(f'{why}: wrote {self.bag_path} ({total} messages)')
         if self.exit_code is None:
             self.exit_code = code
 
