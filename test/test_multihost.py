@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import graph_timeout
+from test_run_formation import _cmdlines
+from test_run_formation import _processes_with as _live_with
 
 from vessel_formation.bag import RunBag, read_run_bag
 from vessel_formation.cli.run_plan import parse_vessels, plan
@@ -128,31 +130,6 @@ def _env(domain: int, tag: str, **extra: str) -> dict[str, str]:
                VF_TEST_RUN_TAG=tag)
     env.update(extra)
     return env
-
-
-def _live_with(tag: str) -> list[int]:
-    """Pids of live processes whose environment carries ``tag`` (the runs' processes)."""
-    found = []
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            if f'VF_TEST_RUN_TAG={tag}'.encode() in (entry / 'environ').read_bytes() and \
-                    'State:\tZ' not in (entry / 'status').read_text():
-                found.append(int(entry.name))
-        except OSError:
-            continue
-    return found
-
-
-def _cmdlines(pids: list[int]) -> list[str]:
-    out = []
-    for pid in pids:
-        try:
-            out.append(f"{pid}: {(Path('/proc') / str(pid) / 'cmdline').read_bytes()!r}")
-        except OSError:
-            continue
-    return out
 
 
 def _wait_gone(tag: str, timeout_s: float = 10.0) -> list[str]:

@@ -236,7 +236,15 @@ def test_mismatched_scenario_digests_fail_fast_naming_both(tmp_path: Path,
     line = next(ln for ln in err_a.splitlines() if 'scenario mismatch' in ln)
     digests = re.findall(r'\b[0-9a-f]{16}\b', line)
     assert len(set(digests)) == 2, line
-    assert not (tmp_path / 'bag').exists()
+    # nothing of the mismatched run is recorded: the recorder removes its bag when it heard
+    # the mismatch itself; stopped by the script before it did, it leaves a valid, empty bag
+    bag = tmp_path / 'bag'
+    if bag.exists():
+        import yaml
+        info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        data = [t for t in info['topics_with_message_count']
+                if t['topic_metadata']['name'] != '/vessel_formation/scenario']
+        assert all(t['message_count'] == 0 for t in data), data
 
 
 def test_unknown_process_per_and_a_run_too_large_for_memory_start_nothing(

@@ -216,12 +216,17 @@ def clean_env(**extra):
 def test_env_sh_under_nounset_keeps_options_and_sets_localhost(tmp_path):
     script = ('set -u\nsource "$1"\n'
               'echo "$ROS_AUTOMATIC_DISCOVERY_RANGE"\necho "$VESSEL_FORMATION_ROOT"\n'
-              'echo "$-"\ncommand -v ros2\n')
+              'echo "$-"\ncommand -v ros2\necho "$FASTRTPS_DEFAULT_PROFILES_FILE"\n'
+              'echo "$VESSEL_FORMATION_DDS_PROFILE"\n')
     result = run(['bash', '-c', script, 'bash', str(ENV_SH)],
                  env=clean_env(), cwd=tmp_path)   # sourced from another directory
     assert result.returncode == 0, result.stderr
-    rng, root, flags, ros2 = result.stdout.splitlines()
-    assert rng == 'LOCALHOST'
+    rng, root, flags, ros2, profile, marker = result.stdout.splitlines()
+    # LOCALHOST by default, carried out by the shipped loopback-only Fast DDS profile, which
+    # rmw must run as SYSTEM_DEFAULT (vessel_formation/dds_profile.py)
+    assert rng == 'SYSTEM_DEFAULT'
+    assert profile == marker and Path(profile).name == 'fastdds_localhost.xml'
+    assert Path(profile).is_file()
     assert root == str(ROOT)
     assert 'u' in flags and 'e' not in flags
     assert os.access(ros2, os.X_OK)   # the fallback, or a real ros2 where one exists

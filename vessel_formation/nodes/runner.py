@@ -27,7 +27,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerGuardCondition, SignalHandlerOptions
 
 from vessel_formation import dds_profile
-from vessel_formation.errors import ConfigError
+from vessel_formation.errors import ConfigError, ObserverFailure
 from vessel_formation.nodes.base import EXIT_BAD_PARAMETER, StartupError, link_in_process
 
 EXIT_INTERRUPTED = 130
@@ -227,6 +227,9 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
         traceback.print_exc()
         status = 1
         return status
+    except ObserverFailure:      # a plugin observer failed: its node's main says so and exits
+        status = 1
+        raise
     except Exception:  # noqa: BLE001 -- the process ends in `finally`: say why first
         traceback.print_exc()
         status = 1
