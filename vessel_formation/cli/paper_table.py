@@ -24,7 +24,7 @@ import numpy as np
 
 from vessel_formation.cli.common import Progress, print_result, run_main
 from vessel_formation.cli.runs import (DEFAULT_DOMAIN_BASE, RUNNER_NAMES, Runner, Variant,
-                                       run_variants, sigterm_as_interrupt)
+                                       package_file, run_variants, sigterm_as_interrupt)
 from vessel_formation.errors import ConfigError
 from vessel_formation.metrics import rms_over
 from vessel_formation.observers import parse_method
@@ -50,15 +50,7 @@ IVB_METHODS = ('tsmo', 'tsmo_sign')
 
 def default_scenario() -> Path:
     """The installed paper scenario (falls back to the source tree's config/)."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory('vessel_formation'))
-        candidate = share / 'config' / 'paper_formation.yaml'
-        if candidate.is_file():
-            return candidate
-    except Exception:  # noqa: BLE001 - no ament index: running from the source tree
-        pass
-    return Path(__file__).resolve().parents[2] / 'config' / 'paper_formation.yaml'
+    return package_file('config', 'paper_formation.yaml')
 
 
 def ke2_draws(n: int, low: float, high: float, seed: int) -> list[float]:

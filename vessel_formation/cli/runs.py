@@ -39,22 +39,21 @@ __all__ = ['Runner', 'RunError', 'Variant', 'run_graph', 'run_inprocess', 'run_v
 ROOT = Path(os.environ.get('VESSEL_FORMATION_ROOT') or Path(__file__).resolve().parents[2])
 
 
-def _run_formation() -> Path:
-    """The node-graph launcher: the installed ``share/vessel_formation/scripts`` copy (ament
-    index), else the source tree's (a checkout without a build)."""
+def package_file(*parts: str) -> Path:
+    """A file the package installs under ``share/vessel_formation/`` (found through the ament
+    index), else the source tree's copy (a checkout without a build)."""
     try:
         from ament_index_python.packages import get_package_share_directory
-        script = Path(get_package_share_directory('vessel_formation'), 'scripts',
-                      'run_formation.sh')
-        if script.is_file():
-            return script
+        installed = Path(get_package_share_directory('vessel_formation'), *parts)
+        if installed.is_file():
+            return installed
     except Exception:  # noqa: BLE001 - no ament index entry: running from the source tree
         pass
-    return ROOT / 'scripts' / 'run_formation.sh'
+    return ROOT.joinpath(*parts)
 
 
 #: the node-graph launcher every graph run goes through
-RUN_FORMATION = _run_formation()
+RUN_FORMATION = package_file('scripts', 'run_formation.sh')
 #: first ROS domain of the graph runner's concurrent runs (this project's block: 60-69)
 DEFAULT_DOMAIN_BASE = 60
 #: concurrent graph runs: measured on the 2-core machine, 2 concurrent runs of the paper
