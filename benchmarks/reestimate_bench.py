@@ -103,19 +103,21 @@ def bench(path: Path, repeat: int, work: Path) -> dict[str, Any]:
         plan = plan_reestimation(run, method=method)
         tracks: Any = None
         for jobs in jobs_list:
-            t, tracks = median_time(lambda: reestimate_run(run, plan, jobs=jobs), repeat)
+            def estimate(plan: Any = plan, jobs: int = jobs) -> Any:
+                return reestimate_run(run, plan, jobs=jobs)
+            t, tracks = median_time(estimate, repeat)
             row('estimate', method, t, inputs, jobs)
         out = work / f'out_{method}'
 
-        def write() -> Path:
+        def write(out: Path = out, tracks: Any = tracks, plan: Any = plan) -> Path:
             return write_run_bag(out, tracks, scenario_yaml=plan.scenario_yaml, force=True)
         t, _ = median_time(write, repeat)
         row('write', method, t, 4 * samples)
-        t, _ = median_time(lambda: run_report(read_run_bag(out)), repeat)
+        t, _ = median_time(lambda out=out: run_report(read_run_bag(out)), repeat)
         row('report', method, t, 4 * samples)
         cli_out = work / f'cli_{method}'
         for jobs in jobs_list:
-            def command() -> int:
+            def command(method: str = method, cli_out: Path = cli_out, jobs: int = jobs) -> int:
                 with contextlib.redirect_stdout(io.StringIO()):   # the metrics JSON
                     return reestimate.main([str(path), '--observer', method, '--out',
                                             str(cli_out), '--force', '--quiet', '--json',

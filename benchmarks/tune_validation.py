@@ -86,7 +86,7 @@ def validate(bag: Path, observer: str, budget: int, jobs: int) -> dict[str, Any]
             'criterion_rms_n': r['criterion_rms_n'], 'fold_agreement': r['fold_agreement'],
             'evaluated': r['evaluated'],
             'candidates': [{'gains': c.gains, 'criterion': c.score, 'truth_rms_ss': e,
-                            'stage': c.stage} for c, e in zip(r['candidates'], errs)],
+                            'stage': c.stage} for c, e in zip(r['candidates'], errs, strict=True)],
         }
     return {'observer': observer, 'bag': str(bag), 'tune_time_s': res['tune_time_s'],
             'criterion': crit.to_config(), 'vessels': rows}
@@ -148,7 +148,7 @@ def figure(result: dict[str, Any], path: Path) -> None:
     for j, observer in enumerate(OBSERVERS):
         ax = axes[0, j]
         runs = [r for r in result['runs'] if r['observer'] == observer]
-        for v, marker in zip(('vessel_1', 'vessel_2', 'vessel_3'), 'os^'):
+        for v, marker in zip(('vessel_1', 'vessel_2', 'vessel_3'), 'os^', strict=True):
             s = [r['sigma'] for r in runs]
             ax.plot(s, [r['vessels'][v]['chosen_truth_rms_ss'] for r in runs], marker,
                     ls='-', label=f'{v} truth-free choice')
@@ -160,7 +160,7 @@ def figure(result: dict[str, Any], path: Path) -> None:
         ax.legend(fontsize=7)
         ax = axes[1, j]
         mid = next((r for r in runs if r['sigma'] == 1e-3), runs[0])
-        for v, marker in zip(('vessel_1', 'vessel_2'), 'os'):
+        for v, marker in zip(('vessel_1', 'vessel_2'), 'os', strict=True):
             c = mid['vessels'][v]['candidates']
             ax.plot([math.sqrt(x['criterion']) for x in c], [x['truth_rms_ss'] for x in c],
                     marker, ls='none', ms=4, label=v)

@@ -12,9 +12,7 @@ import pytest
 import yaml
 from rosbags.typesys import Stores, get_typestore
 
-from vessel_formation import bag
 from vessel_formation.bag import (
-    ROLES,
     SCENARIO_TOPIC,
     BagStreamWriter,
     VesselTrack,

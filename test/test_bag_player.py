@@ -24,8 +24,14 @@ from rclpy.parameter import Parameter  # noqa: E402
 from vessel_formation.bag import read_run_bag  # noqa: E402
 from vessel_formation.cli import reestimate, simulate  # noqa: E402
 from vessel_formation.nodes.bag_player import BagPlayerNode, plan_replay  # noqa: E402
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_TIMEOUT, StartBarrier,  # noqa: E402
-                                         StartupError, decode_wrench, endpoint_gaps)
+from vessel_formation.nodes.base import (  # noqa: E402
+    DATA_QOS,
+    EXIT_TIMEOUT,
+    StartBarrier,
+    StartupError,
+    decode_wrench,
+    endpoint_gaps,
+)
 from vessel_formation.nodes.observer import ObserverNode  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -19,8 +19,14 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
 from vessel_formation import bag
-from vessel_formation.bag import (SCENARIO_KEY, SCENARIO_TOPIC, BagStreamWriter, read_run_bag,
-                                  repair_bag, scan_mcap)
+from vessel_formation.bag import (
+    SCENARIO_KEY,
+    SCENARIO_TOPIC,
+    BagStreamWriter,
+    read_run_bag,
+    repair_bag,
+    scan_mcap,
+)
 from vessel_formation.cli import bag_repair, simulate
 from vessel_formation.errors import BagError
 

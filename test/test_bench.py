@@ -66,7 +66,7 @@ def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
     assert {r['mode'] for r in result['node_graph']} == {'in_process', 'multi_process'}
     rows = {r['variant']: r for r in result['node_graph']}
     assert set(rows) == {'core', 'rclpy_one_process', 'process_per_node', 'process_per_vessel'}
-    for mode, row in rows.items():
+    for row in rows.values():
         assert row['n'] == 3 and row['edges'] == 4, row
         assert row['steps'] == 50
         assert row['steps_per_s'] > 0 and row['real_time_factor'] > 0, row

@@ -7,8 +7,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vessel_formation.control import (FormationController, LineReference, PidGains,
-                                      pid_gains_from_config, reference_from_config)
+from vessel_formation.control import (
+    FormationController,
+    LineReference,
+    PidGains,
+    pid_gains_from_config,
+    reference_from_config,
+)
 from vessel_formation.dynamics import J
 from vessel_formation.errors import ConfigError
 from vessel_formation.graph import graph_from_config
@@ -239,7 +244,7 @@ def test_output_saturation_respected() -> None:
     c, free = controller('vessel_2', pid=pid), controller('vessel_2', pid=no_limit())
     rng = np.random.default_rng(99)
     clipped_axes = 0
-    for k in range(200):
+    for _ in range(200):
         eta, nu = random_state(rng)
         nb = {'vessel_1': random_state(rng), 'vessel_3': random_state(rng)}
         c.reset()

@@ -9,9 +9,15 @@ import numpy as np
 import pytest
 import yaml
 
-from vessel_formation.disturbances import (DISTURBANCE_TYPES, ConstantDisturbance, Disturbance,
-                                           RandomDisturbance, disturbance_from_config,
-                                           norm_bound, sup_norm)
+from vessel_formation.disturbances import (
+    DISTURBANCE_TYPES,
+    ConstantDisturbance,
+    Disturbance,
+    RandomDisturbance,
+    disturbance_from_config,
+    norm_bound,
+    sup_norm,
+)
 from vessel_formation.errors import ConfigError
 
 PKG = Path(__file__).resolve().parent.parent / 'vessel_formation'

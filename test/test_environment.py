@@ -10,11 +10,23 @@ import pytest
 import yaml
 
 from vessel_formation.dynamics import rk4_step, rk4_step_env
-from vessel_formation.environment import (GUST_BAND_HZ, RHO_AIR, CurrentSpec, GustSpectrum,
-                                          SeaState,
-                                          VesselEnvironment, WaveSpec, WindSpec,
-                                          environment_from_config, froude_scaled, harris_gust,
-                                          jonswap, norsok_gust, wave_elevation, wind_load)
+from vessel_formation.environment import (
+    GUST_BAND_HZ,
+    RHO_AIR,
+    CurrentSpec,
+    GustSpectrum,
+    SeaState,
+    VesselEnvironment,
+    WaveSpec,
+    WindSpec,
+    environment_from_config,
+    froude_scaled,
+    harris_gust,
+    jonswap,
+    norsok_gust,
+    wave_elevation,
+    wind_load,
+)
 from vessel_formation.errors import ConfigError
 from vessel_formation.models import PRESETS
 from vessel_formation.scenario import scenario_from_config
@@ -213,7 +225,7 @@ def test_zero_environment_integrates_like_calm_water() -> None:
                  lambda t: np.array([0.1 * t, 0.0, 0.2]), 4)
     b = rk4_step_env(m, [1.0, 2.0, 0.3], [0.2, -0.1, 0.05], 0.5, 0.01, [1.0, 0.5, 0.2],
                      lambda t: np.array([0.1 * t, 0.0, 0.2]), 4, env)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
     np.testing.assert_array_equal(env.lumped(0.5, 0.3, np.array([0.2, -0.1, 0.05])), 0.0)
 

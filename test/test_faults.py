@@ -99,7 +99,7 @@ def test_link_rates_match_the_probabilities_and_are_seeded() -> None:
     # what went out: every message not dropped, once (twice if duplicated)
     assert len(out) == n - c['dropped'] + c['duplicated']
     assert len(set(out)) == n - c['dropped']
-    swaps = sum(1 for a, b in zip(out, out[1:]) if b < a)
+    swaps = sum(1 for a, b in zip(out, out[1:], strict=True) if b < a)
     assert swaps == c['reordered'] > 0.8 * 0.05 * n * 0.85   # each hold is one inversion
     again: FaultyLink[int] = FaultyLink(spec, 1, '/vessel_1/odom')
     assert [m for k in range(n) for _, m in again.route(k)] + \

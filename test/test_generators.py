@@ -13,9 +13,18 @@ import yaml
 
 from vessel_formation.cli import generate, report, simulate
 from vessel_formation.errors import ConfigError
-from vessel_formation.generators import (GeneratorSpec, Shape, Topology, edge_count,
-                                         follower_models, formation_slots, generate_config,
-                                         generate_yaml, undirected_edges, validate_config)
+from vessel_formation.generators import (
+    GeneratorSpec,
+    Shape,
+    Topology,
+    edge_count,
+    follower_models,
+    formation_slots,
+    generate_config,
+    generate_yaml,
+    undirected_edges,
+    validate_config,
+)
 from vessel_formation.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

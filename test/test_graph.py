@@ -4,8 +4,7 @@ from __future__ import annotations
 import pytest
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.graph import (CONTROL_WRENCH, ODOM, CommGraph, graph_from_config,
-                                    vessel_topic)
+from vessel_formation.graph import CONTROL_WRENCH, ODOM, CommGraph, graph_from_config, vessel_topic
 
 VESSELS = ('vessel_1', 'vessel_2', 'vessel_3')
 PAPER = {'leader': 'vessel_1',

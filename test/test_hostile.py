@@ -28,8 +28,11 @@ import yaml
 from vessel_formation import bag as bagmod
 from vessel_formation.bag import VesselTrack, read_run_bag, repair_bag, scan_mcap, write_run_bag
 from vessel_formation.cli import bag_repair, reestimate, report, simulate
-from vessel_formation.disturbances import (MAX_RANDOM_COMPONENTS, MAX_SINE_TERMS,
-                                           disturbance_from_config)
+from vessel_formation.disturbances import (
+    MAX_RANDOM_COMPONENTS,
+    MAX_SINE_TERMS,
+    disturbance_from_config,
+)
 from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.lockstep import Emission, ObserverEngine
@@ -38,8 +41,13 @@ from vessel_formation.nodes import cdr
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec
 from vessel_formation.scenario import load_scenario, scenario_from_config
 from vessel_formation.simulation import run_scenario
-from vessel_formation.validate import (MAX_YAML_BYTES, MAX_YAML_DEPTH, as_float, as_vector,
-                                       load_yaml_text)
+from vessel_formation.validate import (
+    MAX_YAML_BYTES,
+    MAX_YAML_DEPTH,
+    as_float,
+    as_vector,
+    load_yaml_text,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'
@@ -90,7 +98,6 @@ def one_line(text: str) -> str:
 # rclpy is a pinned dependency: without it this module fails to import (loudly), rather than
 # skipping the ROS-free sections below with the node tests
 import rclpy  # noqa: E402
-
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402

@@ -6,8 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from vessel_formation.metrics import (estimation_metrics, formation_errors, formation_metrics,
-                                      rms, rms_over, settling_time)
+from vessel_formation.metrics import (
+    estimation_metrics,
+    formation_errors,
+    formation_metrics,
+    rms,
+    rms_over,
+    settling_time,
+)
 
 T5 = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
 

@@ -10,8 +10,13 @@ import pytest
 import yaml
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.models import (PRESETS, VesselModel, model_from_config, model_to_config,
-                                     preset)
+from vessel_formation.models import (
+    PRESETS,
+    VesselModel,
+    model_from_config,
+    model_to_config,
+    preset,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE_MODEL = ROOT / 'config' / 'models' / 'example_model.yaml'

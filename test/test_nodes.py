@@ -19,9 +19,15 @@ from rclpy.parameter import Parameter  # noqa: E402
 
 from vessel_formation.graph import ODOM  # noqa: E402
 from vessel_formation.lockstep import ENGINES  # noqa: E402
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_TIMEOUT, StartBarrier,  # noqa: E402
-                                         StartupError, decode_odometry, decode_wrench,
-                                         endpoint_gaps)
+from vessel_formation.nodes.base import (  # noqa: E402
+    DATA_QOS,
+    EXIT_TIMEOUT,
+    StartBarrier,
+    StartupError,
+    decode_odometry,
+    decode_wrench,
+    endpoint_gaps,
+)
 from vessel_formation.nodes.cdr import OdometryCodec  # noqa: E402
 from vessel_formation.nodes.disturbance_injector import DisturbanceInjectorNode  # noqa: E402
 from vessel_formation.nodes.formation_controller import FormationControllerNode  # noqa: E402

@@ -13,9 +13,18 @@ import pytest
 from vessel_formation import observers as obs
 from vessel_formation.errors import ConfigError, ObserverFailure
 from vessel_formation.models import preset
-from vessel_formation.observers import (BUILTIN_ENTRY_POINTS, ObserverMethod, ObserverPlugin,
-                                        ObserverRegistry, RegisteredObserver, gain, gain_info,
-                                        gains_from_config, make_observer, parse_method)
+from vessel_formation.observers import (
+    BUILTIN_ENTRY_POINTS,
+    ObserverMethod,
+    ObserverPlugin,
+    ObserverRegistry,
+    RegisteredObserver,
+    gain,
+    gain_info,
+    gains_from_config,
+    make_observer,
+    parse_method,
+)
 from vessel_formation.scenario import scenario_from_yaml
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -24,9 +24,16 @@ from vessel_formation.dynamics import rk4_step
 from vessel_formation.errors import ConfigError
 from vessel_formation.metrics import estimation_metrics
 from vessel_formation.models import preset
-from vessel_formation.observers import (OBSERVER_NAMES, EcdoObserver, FtdoObserver,
-                                        ObserverMethod, TsmoFamilyObserver, TsmoGains,
-                                        make_observer, tsmo_settling_bound)
+from vessel_formation.observers import (
+    OBSERVER_NAMES,
+    EcdoObserver,
+    FtdoObserver,
+    ObserverMethod,
+    TsmoFamilyObserver,
+    TsmoGains,
+    make_observer,
+    tsmo_settling_bound,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_FILE = ROOT / 'config' / 'paper_formation.yaml'
@@ -64,7 +71,7 @@ def d_rate(dist, t: float, dt: float = 1e-4) -> np.ndarray:
     return (dist(t + dt) - dist(t - dt)) / (2.0 * dt)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def plant(case: str, rate_hz: float, duration_s: float, drop_every: int = 0):
     """Simulate the plant; return (t, nu, tau_mean, tau_d) as seen by an observer.
 
@@ -97,7 +104,7 @@ def plant(case: str, rate_hz: float, duration_s: float, drop_every: int = 0):
 
 
 def estimates(obs, t, nu, tau) -> np.ndarray:
-    return np.array([obs.update(float(tk), nk, wk) for tk, nk, wk in zip(t, nu, tau)])
+    return np.array([obs.update(float(tk), nk, wk) for tk, nk, wk in zip(t, nu, tau, strict=True)])
 
 
 def run(method, case, *, rate_hz=100.0, duration_s=15.0, gains=None, lag=True, drop=0):
@@ -189,8 +196,10 @@ def test_ecdo_lags_time_varying_disturbance_by_rate_over_k0() -> None:
 
 # ------------------------------------------------------------------- finite-time settling
 
-def _settle_time(obs, rate_hz: float, t_max: float, nu=np.zeros(3), tau=np.zeros(3)):
+def _settle_time(obs, rate_hz: float, t_max: float, nu=None, tau=None):
     """Run on a vessel at rest; return the first stamp with ||Pi|| <= SETTLED_PI."""
+    nu = np.zeros(3) if nu is None else nu
+    tau = np.zeros(3) if tau is None else tau
     h = 1.0 / rate_hz
     obs.update(0.0, nu, tau)
     for k in range(1, int(t_max * rate_hz) + 2):
@@ -357,7 +366,7 @@ def test_smooth_law_steady_error_scales_like_eps_over_ke2(method) -> None:
     h = 0.01
     runs = _ke2_runs(method)
     rms_ss = []
-    for ke2, (t, est, tau_d) in zip(KE2_DRAWS, runs):
+    for ke2, (t, est, tau_d) in zip(KE2_DRAWS, runs, strict=True):
         g = TsmoGains(ke2=float(ke2))
         pstar = np.array([_pi_star(d, g) for d in tau_d])
         pred = -(preset('cybership2').M @ np.gradient(pstar, h, axis=0).T).T
@@ -652,7 +661,7 @@ def test_sign_law_slides_and_publishes_d_bar(method) -> None:
     """|d_bar_j| < ke2 on every axis keeps the implicit sign-law step on Pi = 0 (sliding):
     the estimate is then the interval measurement d_bar itself (up to (h d)/h rounding)."""
     _, recs = _one_step_records(method)
-    for h, Pi_prev, Pi, est, d_bar, obs in recs:
+    for _h, _Pi_prev, Pi, est, d_bar, _obs in recs:
         np.testing.assert_array_equal(Pi, np.zeros(3))
         np.testing.assert_allclose(est, d_bar, rtol=0, atol=4e-16 * np.max(np.abs(d_bar)))
-    assert obs.chi is not None
+    assert recs[-1][5].chi is not None

@@ -18,8 +18,12 @@ from vessel_formation.cli import reestimate, report, simulate
 from vessel_formation.errors import ConfigError
 from vessel_formation.models import preset
 from vessel_formation.observers import make_observer
-from vessel_formation.reestimation import (interval_means, mean_wrench, plan_reestimation,
-                                           reestimate_track)
+from vessel_formation.reestimation import (
+    interval_means,
+    mean_wrench,
+    plan_reestimation,
+    reestimate_track,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'
@@ -68,7 +72,7 @@ def test_mean_wrench_is_the_exact_piecewise_integral() -> None:
         tau = rng.normal(size=(cs.size, 3))
         t = np.unique(rng.integers(cs[0], 500, 8))
         got = interval_means(cs, tau, t)
-        want = np.array([brute_mean(cs, tau, a, b) for a, b in zip(t[:-1], t[1:])])
+        want = np.array([brute_mean(cs, tau, a, b) for a, b in zip(t[:-1], t[1:], strict=True)])
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
 
 

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import graph_timeout
 
 from vessel_formation.bag import read_run_bag

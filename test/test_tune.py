@@ -12,8 +12,13 @@ import yaml
 from vessel_formation import observers as obs
 from vessel_formation.bag import read_run_bag, write_run_bag
 from vessel_formation.cli import reestimate, tune
-from vessel_formation.observers import (ObserverPlugin, ObserverRegistry, RegisteredObserver,
-                                        gain, read_gains_file)
+from vessel_formation.observers import (
+    ObserverPlugin,
+    ObserverRegistry,
+    RegisteredObserver,
+    gain,
+    read_gains_file,
+)
 from vessel_formation.scenario import load_scenario, scenario_from_yaml
 from vessel_formation.simulation import run_scenario
 from vessel_formation.tuning import Criterion, _key, coarse_grid, fine_grid
@@ -83,7 +88,7 @@ def test_tuned_gains_beat_the_papers_on_a_noisy_bag(noisy_bag: Path, tmp_path: P
                             '--quiet']) == 0
     capsys.readouterr()
     from vessel_formation.metrics import estimation_metrics
-    for v, r in res['vessels'].items():
+    for v in res['vessels']:
         errs = []
         for bag in (paper, tuned):
             t = read_run_bag(bag).tracks[v]

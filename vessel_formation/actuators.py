@@ -186,7 +186,7 @@ class Allocator:
         rows = self._prow.get(free)
         if rows is None:
             idx = [i for i, x in enumerate(free) if x]
-            rows = list(zip(idx, (tuple(r) for r in self._p(free).tolist())))
+            rows = list(zip(idx, (tuple(r) for r in self._p(free).tolist()), strict=True))
             self._prow[free] = rows
         return rows
 
@@ -201,7 +201,7 @@ class Allocator:
         full = [0.0] * self.r
         for i, (a, b, c) in self._rows(self._all):      # the plain pseudo-inverse first
             full[i] = a * t1 + b * t2 + c * t3
-        if all(lo <= x <= hi for x, lo, hi in zip(full, lower, upper)):
+        if all(lo <= x <= hi for x, lo, hi in zip(full, lower, upper, strict=True)):
             return full, False
         f = [0.0] * self.r
         free = [True] * self.r
@@ -226,17 +226,17 @@ class Allocator:
             if not over or not any(free):
                 break
         # the part the layout can produce: never reverse a DOF of it
-        want = [sum(b * x for b, x in zip(row, full)) for row in self._brows]
-        got = [sum(b * x for b, x in zip(row, f)) for row in self._brows]
+        want = [sum(b * x for b, x in zip(row, full, strict=True)) for row in self._brows]
+        got = [sum(b * x for b, x in zip(row, f, strict=True)) for row in self._brows]
         tol = 1e-9 * (1.0 + max(abs(w) for w in want))
-        if any(g * w < -tol for g, w in zip(got, want)):
+        if any(g * w < -tol for g, w in zip(got, want, strict=True)):
             scale = 1.0                                  # the pseudo-inverse, scaled in
-            for x, lo, hi in zip(full, lower, upper):
+            for x, lo, hi in zip(full, lower, upper, strict=True):
                 if x > hi:
                     scale = min(scale, hi / x)
                 elif x < lo:
                     scale = min(scale, lo / x)
-            f = [min(max(scale * x, lo), hi) for x, lo, hi in zip(full, lower, upper)]
+            f = [min(max(scale * x, lo), hi) for x, lo, hi in zip(full, lower, upper, strict=True)]
         return f, True
 
 
@@ -263,7 +263,7 @@ class ThrusterBank:
         t1, t2, t3 = (float(x) for x in tau_cmd)
         cmd, sat = self.allocator.allocate_floats(t1, t2, t3)
         f = self.f
-        for i, (c, dec, mx) in enumerate(zip(cmd, self.decay, self.max_step)):
+        for i, (c, dec, mx) in enumerate(zip(cmd, self.decay, self.max_step, strict=True)):
             step = c + (f[i] - c) * dec - f[i]
             f[i] += mx if step > mx else (-mx if step < -mx else step)
         self.steps += 1
@@ -273,7 +273,7 @@ class ThrusterBank:
     def wrench(self) -> np.ndarray:
         """The wrench of the thrust reached [N, N, N m]."""
         f = self.f
-        return np.array([sum(b * x for b, x in zip(row, f)) for row in self._b])
+        return np.array([sum(b * x for b, x in zip(row, f, strict=True)) for row in self._b])
 
 
 class ObserverInput(str, Enum):

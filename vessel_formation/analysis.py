@@ -7,8 +7,12 @@ from typing import Any
 import numpy as np
 
 from vessel_formation.bag import RunBag
-from vessel_formation.metrics import (DEFAULT_SS_START_S, DEFAULT_TOL_N, estimation_metrics,
-                                      formation_metrics)
+from vessel_formation.metrics import (
+    DEFAULT_SS_START_S,
+    DEFAULT_TOL_N,
+    estimation_metrics,
+    formation_metrics,
+)
 
 
 def format_metric(x: Any, spec: str) -> str:
@@ -67,7 +71,7 @@ def run_report(run: RunBag, *, tol: float | None = None,
             'samples': int(track.stamp_ns.size),
         }
         keys = ('t_s', 't_s_paper', 'rms_all', 'rms_ss', 'max_ss')
-        entry.update({k: None for k in keys})
+        entry.update(dict.fromkeys(keys))
         if track.tau_hat is not None and track.tau_d is not None:
             # compare sample by sample where both exist (a repaired or foreign bag may hold
             # them on different stamps)

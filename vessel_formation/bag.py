@@ -101,7 +101,7 @@ from rosbags.typesys.store import Typestore
 
 from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, ConfigError, VesselFormationError
-from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec   # math/struct only
+from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec  # math/struct only
 
 __all__ = [
     'BAG_VERSION', 'ODOMETRY', 'ROLES', 'SCENARIO_KEY', 'SCENARIO_TOPIC', 'STRING',
@@ -347,7 +347,7 @@ def _odom_payloads(vessel: str, order: int, stamps: np.ndarray, eta: np.ndarray,
     quats = [yaw_to_quaternion(psi) for psi in eta[:, 2].tolist()]
     cols = (eta[:, 0].tolist(), eta[:, 1].tolist(), [q[0] for q in quats],
             [q[1] for q in quats], nu[:, 0].tolist(), nu[:, 1].tolist(), nu[:, 2].tolist())
-    for k, x, y, qz, qw, u, v, r in zip(stamps.tolist(), *cols):
+    for k, x, y, qz, qw, u, v, r in zip(stamps.tolist(), *cols, strict=True):
         yield k, order, encode(k, x, y, qz, qw, u, v, r)
 
 
@@ -355,7 +355,7 @@ def _wrench_payloads(vessel: str, order: int, stamps: np.ndarray,
                      tau: np.ndarray) -> Payloads:
     encode = WrenchCodec(base_frame(vessel)).encode
     cols = (tau[:, 0].tolist(), tau[:, 1].tolist(), tau[:, 2].tolist())
-    for k, fx, fy, tz in zip(stamps.tolist(), *cols):
+    for k, fx, fy, tz in zip(stamps.tolist(), *cols, strict=True):
         yield k, order, encode(k, fx, fy, tz)
 
 
@@ -750,7 +750,7 @@ class _Payloads(NamedTuple):
         return int(self.start.size)
 
     def items(self) -> Iterator[bytes]:
-        for s, n in zip(self.start.tolist(), self.length.tolist()):
+        for s, n in zip(self.start.tolist(), self.length.tolist(), strict=True):
             yield self.buf[s:s + n].tobytes()
 
 

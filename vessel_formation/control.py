@@ -7,7 +7,7 @@ Frames and errors (all in the world frame ``map``, x/y [m], heading psi [rad]):
 * formation error, normalised by the vessel's in-degree so the gains mean the same for every
   vessel::
 
-      e_i = ( b_i (eta_i - delta_i - eta_ref) + sum_j a_ij ((eta_i - delta_i) - (eta_j - delta_j)) )
+      e_i = b_i (eta_i - delta_i - eta_ref) + sum_j a_ij ((eta_i - delta_i) - (eta_j - delta_j))
             / (b_i + sum_j a_ij)
 
   with heading differences wrapped to [-pi, pi);
@@ -254,9 +254,9 @@ class FormationController:
             unsat = body_command(candidate)
             held = body_command(st.integral)
             deeper_into_saturation = any(abs(x) > m and abs(x) > abs(y)
-                                         for x, y, m in zip(unsat, held, lim))
+                                         for x, y, m in zip(unsat, held, lim, strict=True))
             integral = st.integral if deeper_into_saturation else candidate
-        tau = tuple(min(max(x, -m), m) for x, m in zip(body_command(integral), lim))
+        tau = tuple(min(max(x, -m), m) for x, m in zip(body_command(integral), lim, strict=True))
         self._state = _PidState(integral=integral, t=float(t), command=tau)
         return np.array(tau)
 

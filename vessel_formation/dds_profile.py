@@ -4,8 +4,8 @@ With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps (Jazzy) adds its o
 transport that probes participant slots 0-31 only and announces every interface of the host;
 past 32 processes on one host participants silently miss each other. The project ships
 ``config/fastdds_localhost.xml`` (UDPv4 bound to 127.0.0.1 probing 120 participant slots,
-the most one domain's ports hold; unicast discovery to 127.0.0.1) and runs it as ``SYSTEM_DEFAULT`` discovery, so rmw
-leaves the profile's transports alone.
+the most one domain's ports hold; unicast discovery to 127.0.0.1) and runs it as
+``SYSTEM_DEFAULT`` discovery, so rmw leaves the profile's transports alone.
 
 :func:`discovery_env` is the one home of that choice. It maps an environment to the
 variables to set (or, with ``None``, unset):

@@ -27,8 +27,15 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.validate import (as_float, as_int, as_mapping, as_str, as_vector,
-                                       check_keys, shown)
+from vessel_formation.validate import (
+    as_float,
+    as_int,
+    as_mapping,
+    as_str,
+    as_vector,
+    check_keys,
+    shown,
+)
 
 Vec3 = tuple[float, float, float]
 
@@ -274,7 +281,7 @@ class RampDisturbance:
 
     def __call__(self, t: float) -> np.ndarray:
         dt = max(0.0, float(t) - self.t_start_s)
-        return np.array([a + b * dt for a, b in zip(self.start, self.slope_per_s)])
+        return np.array([a + b * dt for a, b in zip(self.start, self.slope_per_s, strict=True)])
 
     def sample(self, t: Any) -> np.ndarray:
         dt = np.maximum(0.0, _times(t) - self.t_start_s)

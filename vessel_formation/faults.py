@@ -42,8 +42,7 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.graph import (CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE,
-                                    ODOM)
+from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
 from vessel_formation.validate import as_float, as_int, as_mapping, as_str, as_vector, check_keys
 
 #: the roles a ``kill`` entry may name (graph nodes; the recorder is not a fault target)

@@ -52,8 +52,12 @@ import yaml
 
 from vessel_formation.errors import ConfigError
 from vessel_formation.models import PRESETS
-from vessel_formation.observers import (ObserverMethod, gains_from_config, gains_to_config,
-                                        parse_method)
+from vessel_formation.observers import (
+    ObserverMethod,
+    gains_from_config,
+    gains_to_config,
+    parse_method,
+)
 from vessel_formation.scenario import Scenario, scenario_from_config
 from vessel_formation.validate import as_float, as_int
 
@@ -238,7 +242,7 @@ def directed_neighbours(edges: Sequence[tuple[int, int]], weights: Sequence[floa
                         names: Sequence[str]) -> dict[str, dict[str, float]]:
     """``graph.neighbours``: i hears j for each edge both ways, the leader (0) hears nobody."""
     out: dict[str, dict[str, float]] = {}
-    for (i, j), w in zip(edges, weights):
+    for (i, j), w in zip(edges, weights, strict=True):
         for a, b in ((i, j), (j, i)):
             if a != 0:
                 out.setdefault(names[a], {})[names[b]] = w

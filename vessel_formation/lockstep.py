@@ -23,8 +23,14 @@ from vessel_formation.control import FormationController
 from vessel_formation.dynamics import State, rk4_linear_disturbance
 from vessel_formation.environment import vessel_environment
 from vessel_formation.faults import VelocityNoise
-from vessel_formation.graph import (APPLIED_WRENCH, CONTROL_WRENCH, DISTURBANCE_ESTIMATE,
-                                    DISTURBANCE_PROFILE, DISTURBANCE_TRUE, ODOM)
+from vessel_formation.graph import (
+    APPLIED_WRENCH,
+    CONTROL_WRENCH,
+    DISTURBANCE_ESTIMATE,
+    DISTURBANCE_PROFILE,
+    DISTURBANCE_TRUE,
+    ODOM,
+)
 from vessel_formation.models import VesselModel
 from vessel_formation.observers import make_observer
 from vessel_formation.scenario import Scenario

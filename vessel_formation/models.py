@@ -34,8 +34,14 @@ import numpy as np
 from vessel_formation.actuators import ThrusterLayout, layout_from_config
 from vessel_formation.environment import HullParticulars, hull_from_config
 from vessel_formation.errors import ConfigError
-from vessel_formation.validate import (as_mapping, as_matrix, as_str, check_keys,
-                                       load_yaml_text, read_text_file)
+from vessel_formation.validate import (
+    as_mapping,
+    as_matrix,
+    as_str,
+    check_keys,
+    load_yaml_text,
+    read_text_file,
+)
 
 #: Names of the five damping terms, in the order of the weights (1, |u|, u^2, |v|, |r|).
 DAMPING_TERMS: tuple[str, ...] = ('D0', 'D_abs_u', 'D_uu', 'D_abs_v', 'D_abs_r')

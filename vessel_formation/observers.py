@@ -220,7 +220,7 @@ class TsmoGains:
 
 @dataclass(frozen=True)
 class EcdoGains:
-    """ECDO gain k0 [1/s]: the estimate is a first-order filter of tau_d with time constant 1/k0."""
+    """ECDO gain k0 [1/s]: the estimate is tau_d filtered to first order, time constant 1/k0."""
 
     k0: float = gain(20.0, unit='1/s', description='ECDO gain k0', minimum=0.0, strict=True,
                      tune=(0.05, 100.0))
@@ -532,7 +532,7 @@ class TsmoFamilyObserver(DisturbanceObserver):
 
     def _solve_smooth(self, h: float, b: tuple[float, float, float],
                       p: tuple[float, float, float]) -> tuple[float, float, float]:
-        """The smooth laws' implicit step: Pi_k from b = M Pi_{k-1} + h d_bar, from Pi_{k-1} = p."""
+        """The smooth laws' implicit step: Pi_k from b = M Pi_{k-1} + h d_bar, Pi_{k-1} = p."""
         m = self._m
         hk1, hk2, hk3, eps, alpha = h * self._ke1, h * self._ke2, h * self._ke3, \
             self._eps, self._alpha
@@ -684,7 +684,7 @@ class FtdoObserver(DisturbanceObserver):
         gain = k1 / h
         s_new = [0.0, 0.0, 0.0]
         z1_new = [0.0, 0.0, 0.0]
-        for j, (sj, zj, dj) in enumerate(zip(self._s, self._z1, d_bar)):
+        for j, (sj, zj, dj) in enumerate(zip(self._s, self._z1, d_bar, strict=True)):
             bj = sj + h * zj - h * dj               # beta = s + h z1 - h d_bar
             if abs(bj) <= k1:
                 zeta = bj / k1
@@ -1052,7 +1052,9 @@ def gains_file_from_config(cfg: Any, *, source: str | None = None) -> GainsFile:
         gains = {str(v): gains_from_config(method, g, f'vessels.{v}')
                  for v, g in vessels.items()}
     except ConfigError as err:
-        raise err.with_source(source) if source else err
+        if not source:
+            raise
+        raise err.with_source(source) from None
     return GainsFile(method, gains, source)
 
 

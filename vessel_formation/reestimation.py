@@ -34,8 +34,14 @@ from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import stamp_to_s
 from vessel_formation.metrics import DEFAULT_SS_START_S, DEFAULT_TOL_N
 from vessel_formation.models import PRESETS, VesselModel, model_from_config, model_to_config
-from vessel_formation.observers import (GainsFile, ObserverMethod, gains_from_config,
-                                        gains_to_config, make_observer, parse_method)
+from vessel_formation.observers import (
+    GainsFile,
+    ObserverMethod,
+    gains_from_config,
+    gains_to_config,
+    make_observer,
+    parse_method,
+)
 from vessel_formation.scenario import Scenario, scenario_from_config
 
 __all__ = ['REESTIMATE_KEY', 'ReestimationPlan', 'VesselPlan', 'first_nonfinite',
@@ -132,7 +138,8 @@ def reestimate_track(model: VesselModel, track: VesselTrack, method: ObserverMet
     update = observer.update
     out[k0] = update(times[0], track.nu[k0], np.zeros(3))
     every = max(1, n // 100)
-    for i, (t, nu, tau) in enumerate(zip(times[1:], track.nu[k0 + 1:], means), start=k0 + 1):
+    steps = zip(times[1:], track.nu[k0 + 1:], means, strict=True)
+    for i, (t, nu, tau) in enumerate(steps, start=k0 + 1):
         out[i] = update(t, nu, tau)
         if progress is not None and i % every == 0:
             progress(i, n)

@@ -19,20 +19,43 @@ import numpy as np
 import yaml
 
 from vessel_formation.actuators import ActuatorConfig, actuators_from_config
-from vessel_formation.control import (LineReference, PidGains, pid_gains_from_config,
-                                      reference_from_config)
+from vessel_formation.control import (
+    LineReference,
+    PidGains,
+    pid_gains_from_config,
+    reference_from_config,
+)
 from vessel_formation.disturbances import Disturbance, disturbance_from_config, sup_norm
-from vessel_formation.environment import (EnvironmentConfig, environment_from_config,
-                                          vessel_environment)
+from vessel_formation.environment import (
+    EnvironmentConfig,
+    environment_from_config,
+    vessel_environment,
+)
 from vessel_formation.errors import ConfigError
 from vessel_formation.faults import Faults, faults_from_config
 from vessel_formation.graph import CommGraph, graph_from_config
 from vessel_formation.models import VesselModel, model_from_config, model_to_config
-from vessel_formation.observers import (GainsFile, Method, ObserverMethod, TsmoGains,
-                                        gains_from_config, gains_to_config, parse_method,
-                                        read_gains_file)
-from vessel_formation.validate import (as_bool, as_float, as_int, as_mapping, as_str,
-                                       as_vector, check_keys, load_yaml_text, read_text_file)
+from vessel_formation.observers import (
+    GainsFile,
+    Method,
+    ObserverMethod,
+    TsmoGains,
+    gains_from_config,
+    gains_to_config,
+    parse_method,
+    read_gains_file,
+)
+from vessel_formation.validate import (
+    as_bool,
+    as_float,
+    as_int,
+    as_mapping,
+    as_str,
+    as_vector,
+    check_keys,
+    load_yaml_text,
+    read_text_file,
+)
 
 NAME_CHARS = set('abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_')
 

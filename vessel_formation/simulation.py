@@ -27,12 +27,25 @@ import numpy as np
 
 from vessel_formation.bag import VesselTrack
 from vessel_formation.dynamics import seen_eta
-from vessel_formation.graph import (APPLIED_WRENCH, CONTROL_WRENCH, DISTURBANCE_ESTIMATE,
-                                    DISTURBANCE_PROFILE, DISTURBANCE_TRUE, ODOM)
 from vessel_formation.errors import ConfigError
 from vessel_formation.faults import FaultyLink
+from vessel_formation.graph import (
+    APPLIED_WRENCH,
+    CONTROL_WRENCH,
+    DISTURBANCE_ESTIMATE,
+    DISTURBANCE_PROFILE,
+    DISTURBANCE_TRUE,
+    ODOM,
+)
 from vessel_formation.lockstep import (  # noqa: F401 (re-exported for callers)
-    Emission, Engine, Inbox, Key, VesselSimulator, scenario_engines, stamp_to_s)
+    Emission,
+    Engine,
+    Inbox,
+    Key,
+    VesselSimulator,
+    scenario_engines,
+    stamp_to_s,
+)
 from vessel_formation.scenario import Scenario
 
 #: bag field of each wrench role

@@ -35,9 +35,15 @@ from vessel_formation.bag import RunBag, VesselTrack
 from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import stamp_to_s
 from vessel_formation.metrics import estimation_metrics, rms
-from vessel_formation.observers import (ObserverMethod, TsmoGains, gains_to_config,
-                                        make_observer, observer_plugin, parse_method,
-                                        tsmo_settling_bound)
+from vessel_formation.observers import (
+    ObserverMethod,
+    TsmoGains,
+    gains_to_config,
+    make_observer,
+    observer_plugin,
+    parse_method,
+    tsmo_settling_bound,
+)
 from vessel_formation.reestimation import interval_means, reestimate_track
 from vessel_formation.scenario import Scenario
 
@@ -229,7 +235,7 @@ def sea_state_result(variants: Sequence[Variant], reports: Sequence[Mapping[str,
     """Rows: condition, observer, worst-vessel rms_ss of e against the truth and against the
     effective disturbance [N], rms_ss(tau_d) [N], formation error [m], saturation fraction."""
     rows = []
-    for v, rep, run in zip(variants, reports, runs):
+    for v, rep, run in zip(variants, reports, runs, strict=True):
         sc = v.scenario
         est = {n: e['rms_ss'] for n, e in rep['vessels'].items()}
         eff = {n: (e.get('vs_effective') or {}).get('rms_ss') for n, e in rep['vessels'].items()}
@@ -287,7 +293,7 @@ def feedforward_result(variants: Sequence[Variant], reports: Sequence[Mapping[st
                        runs: Sequence[RunBag]) -> dict[str, Any]:
     """Rows: observer, feed-forward, formation/path errors [m], estimation rms_ss [N]."""
     rows = []
-    for v, rep, run in zip(variants, reports, runs):
+    for v, rep, run in zip(variants, reports, runs, strict=True):
         sc = v.scenario
         path = leader_path_error(run, sc)
         ss = _steady(run.tracks[sc.graph.leader], sc.ss_start_s)
@@ -304,7 +310,7 @@ def sample_rate_result(variants: Sequence[Variant],
                        reports: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Rows: observer, rate, per-vessel t_s [s] and rms_ss [N]."""
     return {'rows': [{**v.fields, 'bag': str(v.bag), **run_summary(rep)}
-                     for v, rep in zip(variants, reports)]}
+                     for v, rep in zip(variants, reports, strict=True)]}
 
 
 def useful_ratio(est_rms: Mapping[str, float | None],
@@ -323,7 +329,7 @@ def noise_result(variants: Sequence[Variant], reports: Sequence[Mapping[str, Any
                  runs: Sequence[RunBag]) -> dict[str, Any]:
     """Rows: observer, sigma, per-vessel rms_ss [N], the worst ratio to the disturbance."""
     rows = []
-    for v, rep, run in zip(variants, reports, runs):
+    for v, rep, run in zip(variants, reports, runs, strict=True):
         sc = v.scenario
         dist = {name: disturbance_rms_ss(t, sc.ss_start_s) for name, t in run.tracks.items()}
         summ = run_summary(rep)
@@ -443,7 +449,7 @@ def recorded_settling(run: RunBag, scenario: Scenario, vessel: str,
     times = [stamp_to_s(s) for s in stamps.tolist()]
     obs.update(times[0], track.nu[0], np.zeros(3))
     norms = [float(np.linalg.norm(obs.Pi))]
-    for t, nu, tau in zip(times[1:], track.nu[1:], means):
+    for t, nu, tau in zip(times[1:], track.nu[1:], means, strict=True):
         obs.update(t, nu, tau)
         norms.append(float(np.linalg.norm(obs.Pi)))
     return _settle_time(times, norms)

@@ -97,7 +97,7 @@ def plot_sample_rate(path: Path, result: Mapping[str, Any]) -> None:
         c = OBSERVER_COLOURS.get(m)
         mk = MARKERS[j % len(MARKERS)]
         lw = 3.0 - 0.6 * j           # later observers drawn thinner: coinciding lines show
-        for v, ls in zip(vessels[:2], ('-', '--')):
+        for v, ls in zip(vessels[:2], ('-', '--'), strict=True):
             e = np.array([np.nan if r['vessels'][v]['rms_ss'] is None
                           else r['vessels'][v]['rms_ss'] for r in mine])
             axs[0, 0].plot(rate, e, ls, marker=mk, color=c, lw=lw, ms=9 - 1.5 * j,
@@ -106,7 +106,7 @@ def plot_sample_rate(path: Path, result: Mapping[str, Any]) -> None:
                   key=lambda x: np.inf if x is None else x) for r in mine]
         tsv = np.array([np.nan if x is None else x for x in ts])
         finite_ts += [x for x in tsv if np.isfinite(x) and x > 0]
-        never_pts += [(float(rt), c, m) for rt, x in zip(rate, ts) if x is None]
+        never_pts += [(float(rt), c, m) for rt, x in zip(rate, ts, strict=True) if x is None]
         axs[0, 1].plot(rate, np.where(tsv > 0, tsv, np.nan), '-', marker=mk, color=c, lw=lw,
                        ms=9 - 1.5 * j, label=OBSERVER_LABELS.get(m, m))
     top = 2.0 * max(finite_ts, default=1.0)
@@ -169,7 +169,7 @@ def plot_noise(path: Path, result: Mapping[str, Any]) -> None:
             vals.append(np.nan if s is None or s['best'] is None else s['best']['worst_ratio'])
         xs = x + (j - (len(levels) - 1) / 2) * width
         ax.bar(xs, vals, width=width, label=f'best gains of the grid at σ = {sigma:g}')
-        for xi, m, val in zip(xs, obs, vals):
+        for xi, m, val in zip(xs, obs, vals, strict=True):
             s = next((s for s in searches if s['sigma'] == sigma and s['method'] == m), None)
             if s is not None and s['best'] is not None:
                 text = '\n'.join(f'{k}={v:g}' for k, v in s['best']['gains'].items())
@@ -193,7 +193,7 @@ def plot_bound(path: Path, result: Mapping[str, Any]) -> None:
     """Per sweep: the bound (23) and the measured settling times, log scale."""
     sweeps = result['sweeps']
     fig, axs = _new_figure(1, len(sweeps))
-    for ax, (name, rows) in zip(axs[0], sweeps.items()):
+    for ax, (name, rows) in zip(axs[0], sweeps.items(), strict=True):
         if name == 'p/q':
             x = np.array([r['alpha'] for r in rows])
             ax.set_xlabel('p/q [-]')
@@ -203,7 +203,7 @@ def plot_bound(path: Path, result: Mapping[str, Any]) -> None:
             unit = 'N per m/s' if name == 'ke1' else 'N per (m/s)^(p/q)'
             ax.set_xlabel(f'{name} [{unit}]')
 
-        def col(key: str) -> np.ndarray:
+        def col(key: str, rows: list[dict[str, Any]] = rows) -> np.ndarray:
             return np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
 
         ax.plot(x, col('bound_s'), '-k', lw=2, label='bound (23), Theorem 2')
@@ -247,8 +247,9 @@ def plot_sea_overview(path: Path, run: RunBag, scenario: Any, vessel: str,
     eff = None
     if track.tau_applied is not None:
         eff = track.tau_d + track.tau_applied - track.tau
-    for k, (ax, axis, unit) in enumerate(zip((axs[0, 1], axs[1, 0], axs[1, 1]),
-                                             ('surge', 'sway', 'yaw'), ('N', 'N', 'N m'))):
+    panels = zip((axs[0, 1], axs[1, 0], axs[1, 1]), ('surge', 'sway', 'yaw'), ('N', 'N', 'N m'),
+                 strict=True)
+    for k, (ax, axis, unit) in enumerate(panels):
         ax.plot(t, track.tau_d[:, k], color='black', lw=1.2, label=r'truth $\tau_d$ (lumped)')
         if eff is not None:
             ax.plot(t, eff[:, k], color='tab:orange', lw=0.8,
@@ -277,7 +278,7 @@ def plot_sea_state(path: Path, result: Mapping[str, Any]) -> None:
     for j, (m, g) in enumerate(keys):
         c = OBSERVER_COLOURS.get(m)
         mk = MARKERS[j % len(MARKERS)]
-        for sigma, ls in zip(result['noise_levels'], ('-', '--')):
+        for sigma, ls in zip(result['noise_levels'], ('-', '--'), strict=True):
             def pick(ff: bool, field: str, m: str = m, g: str = g,
                      sigma: float = sigma) -> np.ndarray:
                 vals = []
@@ -300,7 +301,7 @@ def plot_sea_state(path: Path, result: Mapping[str, Any]) -> None:
                    label='no feed-forward (TSMO paper, σ=0)')
     titles = ('estimation: worst rms_ss(e) vs truth [N], no ff',
               'formation: worst follower rms_ss [m], with ff', 'saturated steps, with ff')
-    for ax, ttl in zip(axs[0], titles):
+    for ax, ttl in zip(axs[0], titles, strict=True):
         ax.set_xticks(x, seas)
         ax.set_xlabel('sea state')
         ax.set_title(ttl, fontsize=9)

@@ -184,7 +184,7 @@ def coarse_grid(ranges: Mapping[str, tuple[float, float]], budget: int
             axes.append(np.geomspace(lo, hi, per).tolist())
             ratios[name] = (hi / lo) ** (1.0 / (per - 1))
     names = list(ranges)
-    return [dict(zip(names, p)) for p in itertools.product(*axes)], ratios
+    return [dict(zip(names, p, strict=True)) for p in itertools.product(*axes)], ratios
 
 
 def fine_grid(best: Mapping[str, float], ratios: Mapping[str, float],
@@ -204,7 +204,7 @@ def fine_grid(best: Mapping[str, float], ratios: Mapping[str, float],
             axes.append(np.geomspace(a, b, per).tolist() if b > a else [a])
         new, keys = [], set(seen)
         for p in itertools.product(*axes):
-            point = dict(zip(names, p))
+            point = dict(zip(names, p, strict=True))
             if _key(point) not in keys:
                 keys.add(_key(point))
                 new.append(point)
@@ -286,7 +286,7 @@ def tune_vessels(preps: Mapping[str, Prepared], method: str, base_gains: Mapping
     tasks = [(v, p) for v in preps for p in coarse]
     results = run(_evaluate, [(preps[v], method, full(v, p), lag_compensation, keep_estimates)
                               for v, p in tasks])
-    for (v, p), (blocks, est) in zip(tasks, results):
+    for (v, p), (blocks, est) in zip(tasks, results, strict=True):
         cands[v].append(Candidate(dict(p), blocks, 'grid', est))
     left = budget - len(coarse)
     tasks = []
@@ -296,7 +296,7 @@ def tune_vessels(preps: Mapping[str, Prepared], method: str, base_gains: Mapping
         tasks += [(v, p) for p in fine_grid(best, ratios, ranges, left, seen)]
     results = run(_evaluate, [(preps[v], method, full(v, p), lag_compensation, keep_estimates)
                               for v, p in tasks])
-    for (v, p), (blocks, est) in zip(tasks, results):
+    for (v, p), (blocks, est) in zip(tasks, results, strict=True):
         cands[v].append(Candidate(dict(p), blocks, 'refine', est))
     out = {}
     for v, cs in cands.items():

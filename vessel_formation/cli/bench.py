@@ -61,10 +61,9 @@ from typing import Any
 
 from vessel_formation import dds_profile
 from vessel_formation.cli.common import run_main
-from vessel_formation.errors import ConfigError
 from vessel_formation.cli.paper_table import default_scenario
 from vessel_formation.cli.runs import RUN_FORMATION, graph_env
-
+from vessel_formation.errors import ConfigError
 
 
 def _env(domain: int) -> dict[str, str]:
@@ -472,8 +471,12 @@ def _worker(kind: str, scenario_file: Path, domain: int) -> dict[str, Any]:
 def sweep_scenarios(ns: Sequence[int], *, topology: str, shape: str, duration_s: float,
                     rate_hz: float, seed: int, where: Path) -> list[tuple[int, int, Path]]:
     """Write one generated scenario per N into ``where``: (n, directed edges, file)."""
-    from vessel_formation.generators import (GeneratorSpec, edge_count, generate_config,
-                                             generate_yaml)
+    from vessel_formation.generators import (
+        GeneratorSpec,
+        edge_count,
+        generate_config,
+        generate_yaml,
+    )
 
     out = []
     for n in ns:
@@ -502,7 +505,7 @@ def scaling(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
             continue
         unit = [1e6 / r['steps_per_s'] / (r['n'] + r['edges']) for r in ok]
         rel = [u / unit[0] for u in unit]
-        bend = next((r['n'] for r, x in zip(ok, rel) if x > BEND_FACTOR), None)
+        bend = next((r['n'] for r, x in zip(ok, rel, strict=True) if x > BEND_FACTOR), None)
         ns = [r['n'] for r in ok]
         if len(ok) < 2:
             text = f'{mode}: one N only ({ns[0]}), no growth measured'

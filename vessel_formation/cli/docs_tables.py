@@ -4,8 +4,8 @@ The tables of measured numbers in ``docs/*.md`` are never typed by hand: each si
 two markers, ``<!-- docs_tables: NAME -->`` and ``<!-- /docs_tables -->``, and is rewritten
 from the JSON the tools wrote, kept in ``docs/data/`` (``paper_table1.json`` and
 ``paper_ivb.json``, the two parts of ``paper_table``'s JSON; ``paper_report.json`` from ``report
---json`` of the main job's node-graph run; ``study_<name>.json`` from ``study``). The table builders are the tools' own, so a table in the
-manual is the table the tool printed.
+--json`` of the main job's node-graph run; ``study_<name>.json`` from ``study``). The table
+builders are the tools' own, so a table in the manual is the table the tool printed.
 
 * ``docs_tables --update-from results`` copies the JSON of a finished run (the main job writes
   ``results/``) into ``docs/data/`` and rewrites the tables;
@@ -27,6 +27,7 @@ from vessel_formation import studies as st
 from vessel_formation.cli.common import run_main
 from vessel_formation.cli.paper_table import ESTIMATORS, ivb_lines, table1_lines
 from vessel_formation.errors import ConfigError
+
 
 def _part(*keys: str, needs: str | None = None) -> Callable[[dict[str, Any]],
                                                             dict[str, Any] | None]:

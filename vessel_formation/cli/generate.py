@@ -15,9 +15,17 @@ from pathlib import Path
 
 from vessel_formation.cli.common import run_main
 from vessel_formation.errors import ConfigError
-from vessel_formation.generators import (OPTION_FLAGS, DisturbanceKind, GeneratorSpec, Shape,
-                                         Topology, Weights, edge_count, generate_config,
-                                         generate_yaml)
+from vessel_formation.generators import (
+    OPTION_FLAGS,
+    DisturbanceKind,
+    GeneratorSpec,
+    Shape,
+    Topology,
+    Weights,
+    edge_count,
+    generate_config,
+    generate_yaml,
+)
 from vessel_formation.models import PRESETS
 
 DEFAULTS = GeneratorSpec(n=1)

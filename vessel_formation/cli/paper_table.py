@@ -23,8 +23,15 @@ from typing import Any
 import numpy as np
 
 from vessel_formation.cli.common import Progress, print_result, run_main
-from vessel_formation.cli.runs import (DEFAULT_DOMAIN_BASE, RUNNER_NAMES, Runner, Variant,
-                                       package_file, run_variants, sigterm_as_interrupt)
+from vessel_formation.cli.runs import (
+    DEFAULT_DOMAIN_BASE,
+    RUNNER_NAMES,
+    Runner,
+    Variant,
+    package_file,
+    run_variants,
+    sigterm_as_interrupt,
+)
 from vessel_formation.errors import ConfigError
 from vessel_formation.metrics import rms_over
 from vessel_formation.observers import parse_method
@@ -189,7 +196,7 @@ def _main(argv: list[str]) -> int:
                            domain_base=args.domain_base, force=args.force, progress=progress)
     table1: dict[str, dict[str, Any]] = {}
     ivb_runs: list[dict[str, Any]] = []
-    for variant, rep in zip(variants, reports):
+    for variant, rep in zip(variants, reports, strict=True):
         info = variant.fields
         vv = rep['vessels']
         entry = {'bag': str(variant.bag), 'vessels': vv,

@@ -18,13 +18,16 @@ from typing import Any
 from vessel_formation.analysis import run_report
 from vessel_formation.bag import RunBag, read_run_bag, write_run_bag
 from vessel_formation.cli.common import Progress, parse_params, run_main
-from vessel_formation.cli.report import (check_recorded_settings, check_values,
-                                         print_report)
+from vessel_formation.cli.report import check_recorded_settings, check_values, print_report
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.models import PRESETS
 from vessel_formation.observers import read_gains_file
-from vessel_formation.reestimation import (first_nonfinite, model_from_arg, plan_reestimation,
-                                           reestimate_run)
+from vessel_formation.reestimation import (
+    first_nonfinite,
+    model_from_arg,
+    plan_reestimation,
+    reestimate_run,
+)
 
 #: ``--topic VESSEL:ROLE=TOPIC`` role names (short forms of the issue, and the bag roles)
 TOPIC_ROLES = {'odom': 'odom', 'wrench': 'control_wrench', 'control_wrench': 'control_wrench',

@@ -15,8 +15,12 @@ from vessel_formation.analysis import format_metric, run_report, scenario_config
 from vessel_formation.bag import WRENCH_FIELDS, RunBag, read_run_bag
 from vessel_formation.cli.common import run_main
 from vessel_formation.errors import BagError, ConfigError
-from vessel_formation.nodes.cdr import (MAX_POSITION_M, MAX_SPEED_M_S, MAX_WRENCH,
-                                        MAX_YAW_RATE_RAD_S)
+from vessel_formation.nodes.cdr import (
+    MAX_POSITION_M,
+    MAX_SPEED_M_S,
+    MAX_WRENCH,
+    MAX_YAW_RATE_RAD_S,
+)
 from vessel_formation.validate import as_float, as_mapping, as_str, as_vector
 
 
@@ -163,14 +167,14 @@ def _main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     out_dirs = _out_dirs(args.bag, args.out) if args.out else [None] * len(args.bag)
     reports = []
-    for bag, out_dir in zip(args.bag, out_dirs):
+    for bag, out_dir in zip(args.bag, out_dirs, strict=True):
         run = read_run_bag(bag)
         check_recorded_settings(run)
         check_values(run)
         report = run_report(run, tol=args.tol, ss_start_s=args.ss_start)
         reports.append(report)
         if out_dir is not None:
-            from vessel_formation.plots import write_bag_report   # matplotlib only if asked
+            from vessel_formation.plots import write_bag_report  # matplotlib only if asked
             md = write_bag_report(run, report, out_dir)
             print(f'wrote {md} and its figures', file=sys.stderr)
     if len(reports) == 1:

@@ -22,8 +22,13 @@ from vessel_formation import studies as st
 from vessel_formation.bag import read_run_bag
 from vessel_formation.cli.common import Progress, print_result, run_main
 from vessel_formation.cli.paper_table import default_scenario
-from vessel_formation.cli.runs import (DEFAULT_DOMAIN_BASE, RUNNER_NAMES, Runner,
-                                       run_variants, sigterm_as_interrupt)
+from vessel_formation.cli.runs import (
+    DEFAULT_DOMAIN_BASE,
+    RUNNER_NAMES,
+    Runner,
+    run_variants,
+    sigterm_as_interrupt,
+)
 from vessel_formation.errors import ConfigError
 from vessel_formation.observers import parse_method
 from vessel_formation.scenario import Scenario, load_scenario
@@ -67,7 +72,7 @@ def study_feedforward(ctx: _Ctx) -> dict[str, Any]:
     reports = ctx.run('feedforward', variants)
     runs = [read_run_bag(v.bag) for v in variants]
     result = {**_meta(ctx, base), **st.feedforward_result(variants, reports, runs)}
-    pair = [r for v, r in zip(variants, runs) if v.fields['observer'] == 'tsmo']
+    pair = [r for v, r in zip(variants, runs, strict=True) if v.fields['observer'] == 'tsmo']
     example = (pair[0], pair[1], base.offsets, base.graph.leader) if len(pair) == 2 else None
     from vessel_formation.study_plots import plot_feedforward
     plot_feedforward(ctx.out / 'figures' / 'feedforward.png', result, example)
@@ -98,7 +103,7 @@ def study_noise(ctx: _Ctx) -> dict[str, Any]:
               **st.noise_result(variants, reports, runs)}
     searches = []
     for sigma in st.SEARCH_NOISE_LEVELS:
-        for v, run in zip(variants, runs):
+        for v, run in zip(variants, runs, strict=True):
             if v.fields['sigma'] == sigma:
                 m = v.fields['observer']
                 found = st.gain_search(run, v.scenario, m, st.gain_grid(m))
@@ -109,7 +114,7 @@ def study_noise(ctx: _Ctx) -> dict[str, Any]:
     tuned = st.tuned_noise_variants(base, out, st.REALISTIC_NOISE, best)
     tuned_reports = ctx.run('noise (gains found, verified)', tuned)
     verified = []
-    for v, rep in zip(tuned, tuned_reports):
+    for v, rep in zip(tuned, tuned_reports, strict=True):
         s = next(s for s in searches
                  if s['sigma'] == st.REALISTIC_NOISE and s['method'] == v.fields['observer'])
         offline = s['best']['rms_ss']

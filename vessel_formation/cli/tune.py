@@ -29,8 +29,15 @@ from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.metrics import estimation_metrics
 from vessel_formation.observers import GainsFile, gains_from_config, parse_method
 from vessel_formation.reestimation import plan_reestimation, reestimate_track
-from vessel_formation.tuning import (DEFAULT_BLOCKS, DEFAULT_BUDGET, DEFAULT_HORIZON_S,
-                                     DEFAULT_WARMUP_S, Criterion, prepare, tune_vessels)
+from vessel_formation.tuning import (
+    DEFAULT_BLOCKS,
+    DEFAULT_BUDGET,
+    DEFAULT_HORIZON_S,
+    DEFAULT_WARMUP_S,
+    Criterion,
+    prepare,
+    tune_vessels,
+)
 
 #: the only roles tune reads: never the true disturbance
 TUNE_ROLES = ('odom', 'control_wrench')

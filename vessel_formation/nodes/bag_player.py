@@ -46,9 +46,17 @@ from vessel_formation.bag import WORLD_FRAME, WRENCH_FIELDS, base_frame, read_ru
 from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, VesselFormationError
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_TRUE, ODOM
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, MODES, StartBarrier,
-                                         StartupError, declare, declare_positive,
-                                         endpoint_gaps)
+from vessel_formation.nodes.base import (
+    DATA_QOS,
+    EXIT_OK,
+    EXIT_TIMEOUT,
+    MODES,
+    StartBarrier,
+    StartupError,
+    declare,
+    declare_positive,
+    endpoint_gaps,
+)
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, stamp_ns
 from vessel_formation.nodes.runner import run_node
 
@@ -68,7 +76,7 @@ class _Stream:
             codec = OdometryCodec(WORLD_FRAME, base_frame(vessel))
             quats = [yaw_to_quaternion(psi) for psi in eta[:, 2].tolist()]
             rows = [(x, y, qz, qw, u, v, r) for (x, y), (qz, qw), (u, v, r)
-                    in zip(eta[:, :2].tolist(), quats, values.tolist())]
+                    in zip(eta[:, :2].tolist(), quats, values.tolist(), strict=True)]
             self.encode = lambda k: codec.encode(self.stamps[k], *rows[k])
             msg_type: type = Odometry
         else:
@@ -151,7 +159,7 @@ class BagPlayerNode(Node):
         which = np.concatenate([np.full(len(s.stamps), i) for i, s in enumerate(self.streams)])
         row = np.concatenate([np.arange(len(s.stamps)) for s in self.streams])
         order = np.lexsort((which, stamps))
-        self._items = list(zip(which[order].tolist(), row[order].tolist()))
+        self._items = list(zip(which[order].tolist(), row[order].tolist(), strict=True))
         self._due = ((stamps[order] - stamps[order][0]) / 1e9).tolist()   # [s from first]
         self._steps = np.unique(stamps)                 # the distinct stamps, in order
         item_step = np.searchsorted(self._steps, stamps[order])
@@ -342,7 +350,7 @@ def plan_replay(bag: Path, scenario_out: Path, *, observer: str | None,
 
 def _plan_main(argv: list[str]) -> int:
     from vessel_formation.cli.common import parse_params
-    
+
     p = argparse.ArgumentParser(prog='ros2 run vessel_formation bag_player --plan-replay',
                                 description='Plan a replay of BAG through live observer '
                                             'nodes (scripts/replay_reestimate.sh).')

@@ -48,10 +48,16 @@ from vessel_formation.dynamics import quaternion_to_yaw, yaw_to_quaternion
 from vessel_formation.errors import ConfigError
 from vessel_formation.faults import REORDER_HOLD_S, FaultyLink
 from vessel_formation.graph import ODOM
-from vessel_formation.lockstep import (Emission, Engine, Key, expected_subscribers,
-                                       scenario_engines)
-from vessel_formation.nodes.cdr import (OdometryCodec, Rejected, WrenchCodec, first_non_finite,
-                                         frame_problem, odometry_problem, wrench_problem)
+from vessel_formation.lockstep import Emission, Engine, Key, expected_subscribers, scenario_engines
+from vessel_formation.nodes.cdr import (
+    OdometryCodec,
+    Rejected,
+    WrenchCodec,
+    first_non_finite,
+    frame_problem,
+    odometry_problem,
+    wrench_problem,
+)
 from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
 from vessel_formation.scenario import Scenario, load_scenario
 

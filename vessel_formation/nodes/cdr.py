@@ -192,7 +192,7 @@ class WrenchCodec:
 
 def first_non_finite(names: tuple[str, ...], values: tuple[float, ...]) -> str | None:
     """Name of the first non-finite value, or None."""
-    for name, value in zip(names, values):
+    for name, value in zip(names, values, strict=True):
         if not math.isfinite(value):
             return name
     return None
@@ -231,7 +231,8 @@ def odometry_problem(p: tuple[float, ...], t: tuple[float, ...]) -> tuple[str, s
 
 def wrench_problem(values: tuple[float, ...]) -> tuple[str, str] | None:
     """(reason, detail) if (force.x, force.y, torque.z) exceeds :data:`MAX_WRENCH`."""
-    for name, value in zip(('wrench.force.x', 'wrench.force.y', 'wrench.torque.z'), values):
+    fields = ('wrench.force.x', 'wrench.force.y', 'wrench.torque.z')
+    for name, value in zip(fields, values, strict=True):
         if abs(value) > MAX_WRENCH:
             return f'{name} beyond +-{MAX_WRENCH:g}', f' (got {value!r})'
     return None

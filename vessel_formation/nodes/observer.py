@@ -10,8 +10,14 @@ from vessel_formation.errors import ConfigError, ObserverFailure
 from vessel_formation.lockstep import ObserverEngine
 from vessel_formation.nodes.base import EngineNode, StartupError, override_gains
 from vessel_formation.nodes.runner import run_node
-from vessel_formation.observers import (gain_info, gains_class, gains_to_config,
-                                        observer_names, parse_method, read_gains_file)
+from vessel_formation.observers import (
+    gain_info,
+    gains_class,
+    gains_to_config,
+    observer_names,
+    parse_method,
+    read_gains_file,
+)
 from vessel_formation.scenario import Scenario
 
 #: exit status of an observer node whose (plugin) observer failed during the run

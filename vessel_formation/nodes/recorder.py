@@ -18,22 +18,37 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import yaml
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-import yaml
 from rclpy.node import Node
 from rosbags.typesys import Stores, get_typestore
 
-from vessel_formation.bag import (ODOMETRY, SCENARIO_KEY, SCENARIO_TOPIC, STRING,
-                                  WRENCH_STAMPED, BagStreamWriter, QosPreset)
+from vessel_formation.bag import (
+    ODOMETRY,
+    SCENARIO_KEY,
+    SCENARIO_TOPIC,
+    STRING,
+    WRENCH_STAMPED,
+    BagStreamWriter,
+    QosPreset,
+)
 from vessel_formation.errors import ConfigError, VesselFormationError
 from vessel_formation.graph import ODOM
 from vessel_formation.lockstep import Key, scenario_engines
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_BAD_PARAMETER, EXIT_OK, EXIT_TIMEOUT,
-                                         StartBarrier,
-                                         StartupError, declare, endpoint_gaps,
-                                         lean_node_kwargs, scenario_digest)
+from vessel_formation.nodes.base import (
+    DATA_QOS,
+    EXIT_BAD_PARAMETER,
+    EXIT_OK,
+    EXIT_TIMEOUT,
+    StartBarrier,
+    StartupError,
+    declare,
+    endpoint_gaps,
+    lean_node_kwargs,
+    scenario_digest,
+)
 from vessel_formation.nodes.cdr import stamp_ns
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
@@ -152,7 +167,7 @@ class RecorderNode(Node):
         self.writer.write(SCENARIO_TOPIC, 0, string_cls(data=text))
         self.writer.set_custom_data(SCENARIO_KEY, text)
         self.bag_path = Path(out)
-        self.subscriptions_data = [s for s in self.subscriptions]
+        self.subscriptions_data = list(self.subscriptions)
         self.barrier = StartBarrier(self, 0, scenario_digest(scenario))
         self.exit_code: int | None = None
         self._t_start = self._now()

@@ -27,7 +27,7 @@ VESSEL_NODES = (VesselSimNode, DisturbanceInjectorNode, ObserverNode, FormationC
 
 
 def main(args: Any = None) -> int:
-    return run_nodes([cls for cls in VESSEL_NODES], args)
+    return run_nodes(list(VESSEL_NODES), args)
 
 
 if __name__ == '__main__':

@@ -9,8 +9,8 @@ import sys
 from dataclasses import replace
 from typing import Any
 
-from rclpy.qos import QoSProfile
 from builtin_interfaces.msg import Time
+from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from vessel_formation.lockstep import Emission, SimEngine
