@@ -12,15 +12,9 @@ import pytest
 import yaml
 from rosbags.typesys import Stores, get_typestore
 
-from vessel_formation.bag import (
-    SCENARIO_TOPIC,
-    BagStreamWriter,
-    VesselTrack,
-    read_run_bag,
-    topic,
-    write_run_bag,
-)
+from vessel_formation.bag import BagStreamWriter, VesselTrack, read_run_bag, write_run_bag
 from vessel_formation.errors import BagError, ConfigError
+from vessel_formation.wire.names import SCENARIO_TOPIC, topic
 
 T0 = 1_700_000_000 * 10**9  # a realistic epoch stamp [ns]
 DT = 10_000_000  # 100 Hz
@@ -177,7 +171,7 @@ def test_failure_mid_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.Mo
     old = write_run_bag(tmp_path / 'b', make_tracks(seed=1), scenario_yaml='old: 1\n')
     calls = {'n': 0}
     if target == 'encode':
-        from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec
+        from vessel_formation.wire.cdr import OdometryCodec, WrenchCodec
 
         targets = [(OdometryCodec, 'encode'), (WrenchCodec, 'encode')]
     else:

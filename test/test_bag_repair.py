@@ -19,16 +19,10 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
 from vessel_formation import bag
-from vessel_formation.bag import (
-    SCENARIO_KEY,
-    SCENARIO_TOPIC,
-    BagStreamWriter,
-    read_run_bag,
-    repair_bag,
-    scan_mcap,
-)
+from vessel_formation.bag import SCENARIO_KEY, BagStreamWriter, read_run_bag, repair_bag, scan_mcap
 from vessel_formation.cli import bag_repair, simulate
 from vessel_formation.errors import BagError
+from vessel_formation.wire.names import SCENARIO_TOPIC
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'

@@ -10,6 +10,7 @@ import pytest
 from conftest import graph_timeout
 
 from vessel_formation.cli import bench
+from vessel_formation.cli.bench import memory as bench_memory
 
 
 def test_scaling_finds_linear_growth_and_the_bend() -> None:
@@ -32,7 +33,7 @@ def test_process_memory_sees_the_children_and_their_labels() -> None:
     child = subprocess.Popen([sys.executable, '-c', 'import time; x = bytearray(30 << 20); '
                               'time.sleep(30)'])
     try:
-        mem = bench.ProcessMemory(child.pid)
+        mem = bench_memory.ProcessMemory(child.pid)
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:
             mem.sample()
@@ -44,10 +45,11 @@ def test_process_memory_sees_the_children_and_their_labels() -> None:
     finally:
         child.kill()
         child.wait()
-    assert bench._label(['/v/bin/python3', '/i/lib/vessel_formation/observer', '--ros-args']) \
+    assert bench_memory.label(['/v/bin/python3', '/i/lib/vessel_formation/observer',
+                               '--ros-args']) \
         == 'observer'
-    assert bench._label(['/v/bin/python3', '/s/fallback/ros2', 'run', 'vessel_formation',
-                         'observer']) == bench.WRAPPER
+    assert bench_memory.label(['/v/bin/python3', '/s/fallback/ros2', 'run', 'vessel_formation',
+                         'observer']) == bench_memory.WRAPPER
 
 
 @pytest.mark.timeout(graph_timeout(0.5, runs=5, processes=True, extra_s=10.0))

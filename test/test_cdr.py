@@ -13,7 +13,7 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
 from vessel_formation.nodes.base import decode_odometry, decode_wrench  # noqa: E402
-from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, stamp_ns  # noqa: E402
+from vessel_formation.wire.cdr import OdometryCodec, WrenchCodec, stamp_ns  # noqa: E402
 
 FRAMES = ['v', 'ab', 'abc', 'vessel_1', 'a_much_longer_vessel_name_42']
 

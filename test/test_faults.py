@@ -3,6 +3,7 @@ node graph (lost, late, duplicated and reordered messages, velocity noise, kille
 from __future__ import annotations
 
 import copy
+import itertools
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -13,9 +14,10 @@ import yaml
 
 from vessel_formation.errors import ConfigError
 from vessel_formation.faults import FaultyLink, LinkFaults, VelocityNoise
-from vessel_formation.lockstep import Inbox, Key
+from vessel_formation.lockstep import Inbox
 from vessel_formation.scenario import load_scenario, scenario_from_config
 from vessel_formation.simulation import run_scenario
+from vessel_formation.wire.names import Key
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'
@@ -99,7 +101,7 @@ def test_link_rates_match_the_probabilities_and_are_seeded() -> None:
     # what went out: every message not dropped, once (twice if duplicated)
     assert len(out) == n - c['dropped'] + c['duplicated']
     assert len(set(out)) == n - c['dropped']
-    swaps = sum(1 for a, b in zip(out, out[1:], strict=True) if b < a)
+    swaps = sum(1 for a, b in itertools.pairwise(out) if b < a)
     assert swaps == c['reordered'] > 0.8 * 0.05 * n * 0.85   # each hold is one inversion
     again: FaultyLink[int] = FaultyLink(spec, 1, '/vessel_1/odom')
     assert [m for k in range(n) for _, m in again.route(k)] + \

@@ -4,7 +4,9 @@ from __future__ import annotations
 import pytest
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.graph import CONTROL_WRENCH, ODOM, CommGraph, graph_from_config, vessel_topic
+from vessel_formation.graph import CommGraph, graph_from_config
+from vessel_formation.wire.names import CONTROL_WRENCH, ODOM
+from vessel_formation.wire.names import topic as vessel_topic
 
 VESSELS = ('vessel_1', 'vessel_2', 'vessel_3')
 PAPER = {'leader': 'vessel_1',

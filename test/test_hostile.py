@@ -37,8 +37,6 @@ from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.lockstep import Emission, ObserverEngine
 from vessel_formation.models import model_from_config
-from vessel_formation.nodes import cdr
-from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec
 from vessel_formation.scenario import load_scenario, scenario_from_config
 from vessel_formation.simulation import run_scenario
 from vessel_formation.validate import (
@@ -48,6 +46,8 @@ from vessel_formation.validate import (
     as_vector,
     load_yaml_text,
 )
+from vessel_formation.wire import cdr
+from vessel_formation.wire.cdr import OdometryCodec, WrenchCodec
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'

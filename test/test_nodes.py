@@ -17,7 +17,6 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from vessel_formation.graph import ODOM  # noqa: E402
 from vessel_formation.lockstep import ENGINES  # noqa: E402
 from vessel_formation.nodes.base import (  # noqa: E402
     DATA_QOS,
@@ -28,13 +27,14 @@ from vessel_formation.nodes.base import (  # noqa: E402
     decode_wrench,
     endpoint_gaps,
 )
-from vessel_formation.nodes.cdr import OdometryCodec  # noqa: E402
 from vessel_formation.nodes.disturbance_injector import DisturbanceInjectorNode  # noqa: E402
 from vessel_formation.nodes.formation_controller import FormationControllerNode  # noqa: E402
 from vessel_formation.nodes.observer import ObserverNode  # noqa: E402
 from vessel_formation.nodes.vessel_sim import VesselSimNode  # noqa: E402
 from vessel_formation.scenario import load_scenario  # noqa: E402
 from vessel_formation.simulation import run_scenario  # noqa: E402
+from vessel_formation.wire.cdr import OdometryCodec  # noqa: E402
+from vessel_formation.wire.names import ODOM  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'

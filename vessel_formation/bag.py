@@ -76,7 +76,6 @@ import zlib
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from contextlib import suppress
 from dataclasses import dataclass, field
-from enum import Enum
 from functools import cache, cached_property
 from io import BytesIO
 from pathlib import Path
@@ -101,60 +100,53 @@ from rosbags.typesys.store import Typestore
 
 from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, ConfigError, VesselFormationError
-from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec  # math/struct only
+from vessel_formation.wire.cdr import (
+    ODOM_COLUMNS,
+    ODOM_DOUBLES,
+    WRENCH_COLUMNS,
+    WRENCH_DOUBLES,
+    OdometryCodec,
+    WrenchCodec,
+)
+from vessel_formation.wire.names import (
+    ODOMETRY,
+    ROLE_TYPES,
+    ROLES,
+    SCENARIO_TOPIC,
+    STRING,
+    WORLD_FRAME,
+    WRENCH_FIELDS,
+    WRENCH_STAMPED,
+    base_frame,
+    check_role,
+    check_vessel_name,
+    is_vessel_name,
+    parse_topic,
+    topic,
+)
+from vessel_formation.wire.qos import QosPreset
 
 __all__ = [
-    'BAG_VERSION', 'ODOMETRY', 'ROLES', 'SCENARIO_KEY', 'SCENARIO_TOPIC', 'STRING',
-    'WORLD_FRAME', 'WRENCH_STAMPED', 'BagStreamWriter', 'McapScan', 'QosPreset', 'RepairResult',
-    'RunBag', 'VesselTrack', 'base_frame', 'read_run_bag', 'repair_bag', 'scan_mcap', 'topic',
-    'unfinished_storage', 'write_run_bag',
+    'BAG_VERSION', 'SCENARIO_KEY', 'WALL_FIRST_KEY', 'WALL_LAST_KEY', 'BagStreamWriter',
+    'McapScan', 'RepairResult', 'RunBag', 'VesselTrack', 'read_run_bag', 'recorded_wall_ns',
+    'repair_bag', 'scan_mcap', 'unfinished_storage', 'write_run_bag',
 ]
 
-ROLES = ('odom', 'control_wrench', 'disturbance_true', 'disturbance_estimate',
-         'applied_wrench', 'disturbance_profile')
-ODOMETRY = 'nav_msgs/msg/Odometry'
-WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
-STRING = 'std_msgs/msg/String'
-ROLE_TYPES: Mapping[str, str] = {
-    'odom': ODOMETRY,
-    'control_wrench': WRENCH_STAMPED,
-    'disturbance_true': WRENCH_STAMPED,
-    'disturbance_estimate': WRENCH_STAMPED,
-    'applied_wrench': WRENCH_STAMPED,
-    'disturbance_profile': WRENCH_STAMPED,
-}
-#: VesselTrack attribute holding each wrench role's (N, 3) array.
-WRENCH_FIELDS: Mapping[str, str] = {
-    'control_wrench': 'tau',
-    'disturbance_true': 'tau_d',
-    'disturbance_estimate': 'tau_hat',
-    'applied_wrench': 'tau_applied',
-    'disturbance_profile': 'tau_profile',
-}
-SCENARIO_TOPIC = '/vessel_formation/scenario'
 SCENARIO_KEY = 'vessel_formation.scenario'
+#: wall time [ns since the epoch] of the first and last message a live recorder wrote
+WALL_FIRST_KEY = 'vessel_formation.wall_first_ns'
+WALL_LAST_KEY = 'vessel_formation.wall_last_ns'
 LAYOUT_KEY = 'vessel_formation.bag_layout'
 LAYOUT_VERSION = '1'
-WORLD_FRAME = 'map'
 BAG_VERSION = 9
 STORAGE = 'mcap'
 
-_NAME_RE = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
-_TOPIC_RE = re.compile(r'/([A-Za-z][A-Za-z0-9_]*)/(' + '|'.join(ROLES) + r')')
 _NS = 1_000_000_000
 _MAX_STAMP_NS = 2**31 * _NS  # builtin_interfaces/Time.sec is int32
 _INFINITE = QosTime(9223372036, 854775807)  # rmw's "infinite" duration, as rosbag2 writes it
 #: Largest metadata.yaml and recorded scenario read [bytes]: a recorded scenario holds every
 #: model inline, so it is larger than the (at most 1 MiB) scenario file it came from.
 MAX_BAG_YAML_BYTES = 8 << 20
-
-
-class QosPreset(str, Enum):
-    """Offered QoS profile written for a topic (as ``ros2 bag record`` stores it)."""
-
-    RELIABLE = 'reliable'
-    BEST_EFFORT = 'best_effort'
-    TRANSIENT_LOCAL = 'transient_local'
 
 
 def _qos(reliability: QosReliability, durability: QosDurability) -> Qos:
@@ -173,31 +165,6 @@ _QOS: Mapping[QosPreset, Qos] = {
 def _typestore() -> Typestore:
     """The ROS 2 Jazzy typestore (built once)."""
     return get_typestore(Stores.ROS2_JAZZY)
-
-
-def _check_vessel_name(vessel: str, field_name: str = 'vessel') -> None:
-    if not isinstance(vessel, str) or not _NAME_RE.fullmatch(vessel):
-        raise ConfigError(field_name, 'vessel names must match [A-Za-z][A-Za-z0-9_]*',
-                          value=vessel)
-
-
-def _check_role(role: str, field_name: str = 'role') -> None:
-    if role not in ROLES:
-        raise ConfigError(field_name, f'unknown role; valid roles: {", ".join(ROLES)}',
-                          value=role)
-
-
-def topic(vessel: str, role: str) -> str:
-    """Topic name of ``role`` for ``vessel``, e.g. ``topic('vessel_1', 'odom')``."""
-    _check_vessel_name(vessel)
-    _check_role(role)
-    return f'/{vessel}/{role}'
-
-
-def base_frame(vessel: str) -> str:
-    """Body frame id of ``vessel`` (``<vessel>/base_link``, REP-105)."""
-    _check_vessel_name(vessel)
-    return f'{vessel}/base_link'
 
 
 @dataclass
@@ -224,7 +191,7 @@ class VesselTrack:
 
     def stamps(self, role: str) -> np.ndarray:
         """Stamps [ns] of ``role``'s samples."""
-        _check_role(role)
+        check_role(role)
         if role == 'odom':
             return self.stamp_ns
         return self.role_stamps.get(role, self.stamp_ns)
@@ -307,7 +274,7 @@ def _validate_tracks(tracks: Mapping[str, VesselTrack]) -> list[_Checked]:
     out = []
     for vessel, track in tracks.items():
         where = f'tracks.{vessel}'
-        _check_vessel_name(vessel, where)
+        check_vessel_name(vessel, where)
         if not isinstance(track, VesselTrack):
             raise ConfigError(where, 'must be a VesselTrack', value=type(track).__name__)
         if track.eta is None or track.nu is None:
@@ -335,7 +302,7 @@ def _validate_tracks(tracks: Mapping[str, VesselTrack]) -> list[_Checked]:
 
 # ---------------------------------------------------------------------------------------------
 # Serialisation: per topic one CDR byte template (fixed frame ids, zero covariances), into which
-# each sample's fields are packed at their offsets (vessel_formation.nodes.cdr, the codecs the
+# each sample's fields are packed at their offsets (vessel_formation.wire.cdr, the codecs the
 # nodes publish with; the bytes are those rosbags' serializer produces for the same message).
 
 Payloads = Iterator[tuple[int, int, bytes]]  # (stamp_ns, tie-break order, CDR bytes)
@@ -723,10 +690,8 @@ def _stamps_of(rows: np.ndarray) -> np.ndarray:
 # layout, so the reference decides (and names the problem).
 
 #: fields kept per type: doubles counted from the first double after the header strings
-_ODOM_COLS = (0, 1, 3, 4, 5, 6, 43, 44, 48)  # position x y; orientation x y z w; u v; r
-_ODOM_DOUBLES = 85                            # pose 7 + cov 36, twist 6 + cov 36
-_WRENCH_COLS = (0, 1, 5)                      # force x y; torque z
-_WRENCH_DOUBLES = 6
+_ODOM_COLS = tuple(ODOM_COLUMNS.values())     # position x y; orientation x y z w; u v; r
+_WRENCH_COLS = tuple(WRENCH_COLUMNS.values())  # force x y; torque z
 _BYTES4 = np.arange(4)
 _BYTES8 = np.arange(8)
 
@@ -804,8 +769,8 @@ def _decode_fast(payloads: _Payloads, msgtype: str) -> tuple[np.ndarray, np.ndar
         if np.any(at + 4 > end):
             return None
         at = at + 4 + _gather(buf, at, '<u4').astype(np.int64)
-    cols, count = ((_ODOM_COLS, _ODOM_DOUBLES) if msgtype == ODOMETRY
-                   else (_WRENCH_COLS, _WRENCH_DOUBLES))
+    cols, count = ((_ODOM_COLS, ODOM_DOUBLES) if msgtype == ODOMETRY
+                   else (_WRENCH_COLS, WRENCH_DOUBLES))
     first = _aligned(body, at, 8)
     if np.any(first + 8 * count > end):
         return None
@@ -925,10 +890,11 @@ def _plan(path: Path, bag_topics: Mapping[str, set[str]],
     plan: dict[str, dict[str, str]] = {}
     if topics is None:
         for name in sorted(bag_topics):
-            if m := _TOPIC_RE.fullmatch(name):
-                entry = plan.setdefault(m.group(1), {})
-                if m.group(2) in roles:
-                    entry[m.group(2)] = name
+            if parsed := parse_topic(name):
+                vessel, role = parsed
+                entry = plan.setdefault(vessel, {})
+                if role in roles:
+                    entry[role] = name
     else:
         for vessel, mapping in topics.items():
             entry = plan.setdefault(vessel, {})
@@ -938,11 +904,11 @@ def _plan(path: Path, bag_topics: Mapping[str, set[str]],
                                    'is not in the bag')
                 if role in roles:
                     entry[role] = name
-            if _NAME_RE.fullmatch(vessel):
+            if is_vessel_name(vessel):
                 for role in roles:
                     if role not in entry and role not in mapping \
-                            and f'/{vessel}/{role}' in bag_topics:
-                        entry[role] = f'/{vessel}/{role}'
+                            and topic(vessel, role) in bag_topics:
+                        entry[role] = topic(vessel, role)
     if not plan:
         raise BagError(f'{path}: no vessel topics in the bag (expected /<vessel>/'
                        f'{{{",".join(ROLES)}}}); topics: {sorted(bag_topics)}')
@@ -1034,7 +1000,7 @@ def _check_topics_arg(topics: Mapping[str, Mapping[str, str]] | None) -> None:
         if not isinstance(roles, Mapping):
             raise ConfigError(f'topics.{vessel}', 'must map role -> topic', value=roles)
         for role, name in roles.items():
-            _check_role(role, f'topics.{vessel}.{role}')
+            check_role(role, f'topics.{vessel}.{role}')
             if not isinstance(name, str) or not name.startswith('/'):
                 raise ConfigError(f'topics.{vessel}.{role}', 'must be an absolute topic name',
                                   value=name)
@@ -1062,7 +1028,7 @@ def read_run_bag(path: str | os.PathLike[str], *,
         wanted_roles: tuple[str, ...] = ROLES
     else:
         for role in roles:
-            _check_role(role, 'roles')
+            check_role(role, 'roles')
         wanted_roles = tuple(r for r in ROLES if r in roles or r == 'odom')
     path = Path(path)
     if not path.exists():
@@ -1088,9 +1054,28 @@ def read_run_bag(path: str | os.PathLike[str], *,
     return run
 
 
+def recorded_wall_ns(path: str | os.PathLike[str]) -> tuple[int | None, int | None]:
+    """(first, last) wall time [ns since the epoch] of the messages a live recorder wrote, as
+    it notes them in the bag's custom data (:data:`WALL_FIRST_KEY`); None where absent."""
+    from vessel_formation.validate import load_yaml_text, read_text_file
+
+    meta_path = Path(path) / 'metadata.yaml'
+    try:
+        meta = load_yaml_text(read_text_file(meta_path, what='metadata.yaml',
+                                             max_bytes=MAX_BAG_YAML_BYTES),
+                              source=str(meta_path), what='metadata.yaml',
+                              max_bytes=MAX_BAG_YAML_BYTES)
+    except ConfigError as err:
+        raise BagError(str(err)) from err
+    info = meta.get('rosbag2_bagfile_information') if isinstance(meta, Mapping) else None
+    custom = (info or {}).get('custom_data') or {}
+    first, last = (int(custom.get(k, 0) or 0) for k in (WALL_FIRST_KEY, WALL_LAST_KEY))
+    return first or None, last or None
+
+
 def _check_metadata(path: Path) -> None:
     """Refuse a hostile ``metadata.yaml`` before rosbags parses it: larger than
-    ``validate.MAX_YAML_BYTES``, not safe YAML (alias bombs, deep nesting), or storage files
+    :data:`MAX_BAG_YAML_BYTES`, not safe YAML (alias bombs, deep nesting), or storage files
     (``relative_file_paths``) that are not plain file names of regular files inside the bag
     directory (``../../etc/passwd``, absolute paths, symbolic links leading out)."""
     from vessel_formation.validate import load_yaml_text, read_text_file

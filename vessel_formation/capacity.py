@@ -9,6 +9,7 @@ anything starts. ``python -m vessel_formation.capacity --nodes K --vessel-nodes 
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,6 +20,14 @@ from vessel_formation.errors import ConfigError
 PEAK_MB = {'node': 90.0, 'vessel_nodes': 110.0, 'recorder': 125.0, 'ros2 run wrapper': 15.0}
 #: refuse a run that would need more than this share of the available memory
 MAX_SHARE = 0.9
+
+
+def vm_hwm_mb() -> float:
+    """This process's peak resident set [MB] (VmHWM; ru_maxrss where /proc is missing)."""
+    for ln in Path('/proc/self/status').read_text().splitlines():
+        if ln.startswith('VmHWM:'):
+            return int(ln.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def needed_mb(nodes: int, vessel_nodes: int, recorder: bool) -> float:

@@ -42,8 +42,14 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, DISTURBANCE_TRUE, ODOM
 from vessel_formation.validate import as_float, as_int, as_mapping, as_str, as_vector, check_keys
+from vessel_formation.wire.names import (
+    CONTROL_WRENCH,
+    DISTURBANCE_ESTIMATE,
+    DISTURBANCE_TRUE,
+    ODOM,
+    topic,
+)
 
 #: the roles a ``kill`` entry may name (graph nodes; the recorder is not a fault target)
 KILLABLE_ROLES = ('vessel_sim', 'disturbance_injector', 'observer', 'formation_controller')
@@ -185,7 +191,7 @@ def faults_from_config(cfg: Any, vessels: Mapping[str, Any], duration_s: float) 
         if not isinstance(pattern, str) or not pattern.startswith('/'):
             raise ConfigError(where, 'must be a topic name or pattern starting with /',
                               value=pattern)
-        known = [f'/{v}/{role}' for v in vessels for role in TOPIC_ROLES]
+        known = [topic(v, role) for v in vessels for role in TOPIC_ROLES]
         if not fnmatch.filter(known, pattern):
             raise ConfigError(where, f'matches no topic of the scenario (topics are '
                               f'/<vessel>/<role>, role in {list(TOPIC_ROLES)})', value=pattern)

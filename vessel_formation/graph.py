@@ -12,21 +12,7 @@ from typing import Any
 
 from vessel_formation.errors import ConfigError
 from vessel_formation.validate import as_float, as_mapping, as_str, check_keys
-
-#: topic roles carried per vessel namespace (see README, "Topics")
-ODOM = 'odom'
-CONTROL_WRENCH = 'control_wrench'
-DISTURBANCE_TRUE = 'disturbance_true'
-DISTURBANCE_ESTIMATE = 'disturbance_estimate'
-#: at sea (docs/sea_state.md): the thrusters' wrench, and the injector's synthetic profile
-#: (the simulator then publishes the lumped truth on disturbance_true)
-APPLIED_WRENCH = 'applied_wrench'
-DISTURBANCE_PROFILE = 'disturbance_profile'
-
-
-def vessel_topic(vessel: str, role: str) -> str:
-    """Absolute topic of ``role`` in ``vessel``'s namespace, e.g. ``/vessel_1/odom``."""
-    return f'/{vessel}/{role}'
+from vessel_formation.wire.names import ODOM, topic
 
 
 @dataclass(frozen=True)
@@ -47,7 +33,7 @@ class CommGraph:
 
     def odom_topics(self, vessel: str) -> list[str]:
         """The other vessels' odometry topics that ``vessel``'s controller subscribes to."""
-        return [vessel_topic(j, ODOM) for j in self.neighbours(vessel)]
+        return [topic(j, ODOM) for j in self.neighbours(vessel)]
 
     def to_config(self) -> dict[str, Any]:
         """Plain form, as written in scenario files."""

@@ -23,17 +23,18 @@ from vessel_formation.control import FormationController
 from vessel_formation.dynamics import State, rk4_linear_disturbance
 from vessel_formation.environment import vessel_environment
 from vessel_formation.faults import VelocityNoise
-from vessel_formation.graph import (
+from vessel_formation.models import VesselModel
+from vessel_formation.observers import make_observer
+from vessel_formation.scenario import Scenario
+from vessel_formation.wire.names import (
     APPLIED_WRENCH,
     CONTROL_WRENCH,
     DISTURBANCE_ESTIMATE,
     DISTURBANCE_PROFILE,
     DISTURBANCE_TRUE,
     ODOM,
+    Key,
 )
-from vessel_formation.models import VesselModel
-from vessel_formation.observers import make_observer
-from vessel_formation.scenario import Scenario
 
 
 def stamp_to_s(stamp_ns: int) -> float:
@@ -74,17 +75,6 @@ def _floats3(value: Any) -> tuple[float, float, float]:
     a, b, c = (value.tolist() if isinstance(value, np.ndarray)
                else (float(x) for x in value))
     return a, b, c
-
-
-class Key(NamedTuple):
-    """A stream of the graph: one role of one vessel (topic ``/<vessel>/<role>``)."""
-
-    vessel: str
-    role: str
-
-    @property
-    def topic(self) -> str:
-        return f'/{self.vessel}/{self.role}'
 
 
 class Emission(NamedTuple):

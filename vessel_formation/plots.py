@@ -35,7 +35,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from vessel_formation.analysis import format_metric, scenario_config  # noqa: E402
-from vessel_formation.bag import RunBag, VesselTrack  # noqa: E402
+from vessel_formation.bag import RunBag, VesselTrack
 from vessel_formation.metrics import formation_errors  # noqa: E402
 
 __all__ = ['AXES', 'FIG_SIZE_IN', 'FIG_DPI', 'Figure', 'initial_window', 'markdown_tables',

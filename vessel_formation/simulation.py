@@ -29,14 +29,6 @@ from vessel_formation.bag import VesselTrack
 from vessel_formation.dynamics import seen_eta
 from vessel_formation.errors import ConfigError
 from vessel_formation.faults import FaultyLink
-from vessel_formation.graph import (
-    APPLIED_WRENCH,
-    CONTROL_WRENCH,
-    DISTURBANCE_ESTIMATE,
-    DISTURBANCE_PROFILE,
-    DISTURBANCE_TRUE,
-    ODOM,
-)
 from vessel_formation.lockstep import (  # noqa: F401 (re-exported for callers)
     Emission,
     Engine,
@@ -47,11 +39,10 @@ from vessel_formation.lockstep import (  # noqa: F401 (re-exported for callers)
     stamp_to_s,
 )
 from vessel_formation.scenario import Scenario
-
-#: bag field of each wrench role
-WRENCH_FIELD = {CONTROL_WRENCH: 'tau', DISTURBANCE_TRUE: 'tau_d',
-                DISTURBANCE_ESTIMATE: 'tau_hat', APPLIED_WRENCH: 'tau_applied',
-                DISTURBANCE_PROFILE: 'tau_profile'}
+from vessel_formation.wire.names import (
+    ODOM,
+    WRENCH_FIELDS,
+)
 
 
 def delivered(emission: Emission) -> Emission:
@@ -96,7 +87,7 @@ def run_scenario(scenario: Scenario, *,
            for v in scenario.vessels}
     for engine in engines:                     # at sea: the thrusters' wrench, the profile
         for key in engine.output_keys():
-            field = WRENCH_FIELD.get(key.role)
+            field = WRENCH_FIELDS.get(key.role)
             if field is not None and field not in rec[key.vessel]:
                 rec[key.vessel][field] = np.zeros((n + 1, 3))
     links = lockstep_links(scenario, engines)
@@ -130,7 +121,7 @@ def run_scenario(scenario: Scenario, *,
                     k % step_every == 0:
                 progress(k, n)
         else:
-            r[WRENCH_FIELD[em.key.role]][k] = em.value
+            r[WRENCH_FIELDS[em.key.role]][k] = em.value
         link = links.get(em.key.topic)
         if link is None:
             messages = [delivered(em)]

@@ -28,7 +28,7 @@ from vessel_formation.cli.runs import (
     RUNNER_NAMES,
     Runner,
     Variant,
-    package_file,
+    default_scenario,
     run_variants,
     sigterm_as_interrupt,
 )
@@ -53,11 +53,6 @@ PAPER_E_R = {
     'nonlinear': (5.2e-4, 4.0e-4, 5.63e-4),
 }
 IVB_METHODS = ('tsmo', 'tsmo_sign')
-
-
-def default_scenario() -> Path:
-    """The installed paper scenario (falls back to the source tree's config/)."""
-    return package_file('config', 'paper_formation.yaml')
 
 
 def ke2_draws(n: int, low: float, high: float, seed: int) -> list[float]:

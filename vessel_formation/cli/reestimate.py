@@ -28,6 +28,7 @@ from vessel_formation.reestimation import (
     plan_reestimation,
     reestimate_run,
 )
+from vessel_formation.wire.names import topic
 
 #: ``--topic VESSEL:ROLE=TOPIC`` role names (short forms of the issue, and the bag roles)
 TOPIC_ROLES = {'odom': 'odom', 'wrench': 'control_wrench', 'control_wrench': 'control_wrench',
@@ -128,7 +129,8 @@ def _check_output(src: Path, out: Path, force: bool) -> None:
 
 def _topic_names(run: RunBag, topics: dict[str, dict[str, str]] | None, vessel: str,
                  role: str) -> str:
-    return (topics or {}).get(vessel, {}).get(role, f'/{vessel}/{role}')
+    mapped = (topics or {}).get(vessel, {}).get(role)
+    return mapped if mapped is not None else topic(vessel, role)
 
 
 def _check_inputs(run: RunBag, topics: dict[str, dict[str, str]] | None) -> None:

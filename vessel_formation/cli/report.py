@@ -12,16 +12,17 @@ from typing import Any
 import numpy as np
 
 from vessel_formation.analysis import format_metric, run_report, scenario_config
-from vessel_formation.bag import WRENCH_FIELDS, RunBag, read_run_bag
+from vessel_formation.bag import RunBag, read_run_bag
 from vessel_formation.cli.common import run_main
 from vessel_formation.errors import BagError, ConfigError
-from vessel_formation.nodes.cdr import (
+from vessel_formation.validate import as_float, as_mapping, as_str, as_vector
+from vessel_formation.wire.cdr import (
     MAX_POSITION_M,
     MAX_SPEED_M_S,
     MAX_WRENCH,
     MAX_YAW_RATE_RAD_S,
 )
-from vessel_formation.validate import as_float, as_mapping, as_str, as_vector
+from vessel_formation.wire.names import WRENCH_FIELDS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -120,7 +121,7 @@ def check_recorded_settings(run: RunBag) -> None:
 
 
 #: per role: (track attribute, column names, per-column bound) -- the nodes' plausibility
-#: limits (nodes/cdr.py); psi is unwrapped, so it has none
+#: limits (wire/cdr.py); psi is unwrapped, so it has none
 _VALUE_LIMITS: tuple[tuple[str, str, tuple[str, ...], tuple[float, ...]], ...] = (
     ('odom', 'eta', ('pose.position.x', 'pose.position.y', 'yaw'),
      (MAX_POSITION_M, MAX_POSITION_M, math.inf)),

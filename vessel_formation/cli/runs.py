@@ -52,6 +52,11 @@ def package_file(*parts: str) -> Path:
     return ROOT.joinpath(*parts)
 
 
+def default_scenario() -> Path:
+    """The installed paper scenario (falls back to the source tree's config/)."""
+    return package_file('config', 'paper_formation.yaml')
+
+
 #: the node-graph launcher every graph run goes through
 RUN_FORMATION = package_file('scripts', 'run_formation.sh')
 #: first ROS domain of the graph runner's concurrent runs (this project's block: 60-69)

@@ -23,7 +23,7 @@ from typing import Any
 
 from vessel_formation import simulation
 from vessel_formation.cli.common import run_main
-from vessel_formation.cli.paper_table import default_scenario
+from vessel_formation.cli.runs import default_scenario
 from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import ENGINES, scenario_engines
 from vessel_formation.scenario import Scenario, scenario_from_config

@@ -21,11 +21,11 @@ from typing import Any
 from vessel_formation import studies as st
 from vessel_formation.bag import read_run_bag
 from vessel_formation.cli.common import Progress, print_result, run_main
-from vessel_formation.cli.paper_table import default_scenario
 from vessel_formation.cli.runs import (
     DEFAULT_DOMAIN_BASE,
     RUNNER_NAMES,
     Runner,
+    default_scenario,
     run_variants,
     sigterm_as_interrupt,
 )

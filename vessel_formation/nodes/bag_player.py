@@ -42,10 +42,9 @@ from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
-from vessel_formation.bag import WORLD_FRAME, WRENCH_FIELDS, base_frame, read_run_bag
+from vessel_formation.bag import read_run_bag
 from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, VesselFormationError
-from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_TRUE, ODOM
 from vessel_formation.nodes.base import (
     DATA_QOS,
     EXIT_OK,
@@ -57,8 +56,16 @@ from vessel_formation.nodes.base import (
     declare_positive,
     endpoint_gaps,
 )
-from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, stamp_ns
 from vessel_formation.nodes.runner import run_node
+from vessel_formation.wire.cdr import OdometryCodec, WrenchCodec, stamp_ns
+from vessel_formation.wire.names import (
+    CONTROL_WRENCH,
+    DISTURBANCE_TRUE,
+    ODOM,
+    WORLD_FRAME,
+    WRENCH_FIELDS,
+    base_frame,
+)
 
 PLAY_ROLES = (ODOM, CONTROL_WRENCH, DISTURBANCE_TRUE)
 

@@ -43,13 +43,15 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from vessel_formation.bag import WORLD_FRAME, base_frame
 from vessel_formation.dynamics import quaternion_to_yaw, yaw_to_quaternion
 from vessel_formation.errors import ConfigError
 from vessel_formation.faults import REORDER_HOLD_S, FaultyLink
-from vessel_formation.graph import ODOM
-from vessel_formation.lockstep import Emission, Engine, Key, expected_subscribers, scenario_engines
-from vessel_formation.nodes.cdr import (
+from vessel_formation.lockstep import Emission, Engine, expected_subscribers, scenario_engines
+from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
+from vessel_formation.scenario import Scenario, load_scenario
+from vessel_formation.wire import qos as wire_qos
+from vessel_formation.wire.cdr import (
+    WRENCH_FIELD_NAMES,
     OdometryCodec,
     Rejected,
     WrenchCodec,
@@ -58,19 +60,23 @@ from vessel_formation.nodes.cdr import (
     odometry_problem,
     wrench_problem,
 )
-from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
-from vessel_formation.scenario import Scenario, load_scenario
+from vessel_formation.wire.names import ODOM, READY_TOPIC, WORLD_FRAME, Key, base_frame, node_path
+from vessel_formation.wire.qos import QosPreset
 
-#: Lock-step data QoS: reliable, volatile, keep-last with a deep history. Acknowledgements
-#: reach a Fast DDS writer only at its heartbeat period (3 s by default, 50 ms with the
-#: shipped profile), so flow control by acknowledgement (keep-all, wait_for_all_acked) would
-#: pace a run at one burst per heartbeat; a 10000-sample history instead lets a reader lag
-#: that far behind without loss (the recorder, which is not in the loop, typically lags a
-#: few samples).
-DATA_DEPTH = 10000
-DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE,
-                      history=HistoryPolicy.KEEP_LAST, depth=DATA_DEPTH)
+
+def qos_profile(spec: wire_qos.Qos) -> QoSProfile:
+    """The rclpy profile of a wire QoS spec (keep-last ``spec.depth``)."""
+    reliability = (ReliabilityPolicy.BEST_EFFORT if spec.preset is QosPreset.BEST_EFFORT
+                   else ReliabilityPolicy.RELIABLE)
+    durability = (DurabilityPolicy.TRANSIENT_LOCAL if spec.preset is QosPreset.TRANSIENT_LOCAL
+                  else DurabilityPolicy.VOLATILE)
+    return QoSProfile(reliability=reliability, durability=durability,
+                      history=HistoryPolicy.KEEP_LAST, depth=spec.depth)
+
+
+#: lock-step data (why a deep history: vessel_formation.wire.qos.DATA)
+DATA_DEPTH = wire_qos.DATA.depth
+DATA_QOS = qos_profile(wire_qos.DATA)
 
 #: a longer burst (the injector's, on long runs) waits for acknowledgements every this many
 #: samples, so the writer never overwrites a sample a reader has not received
@@ -87,11 +93,7 @@ EXIT_KILLED = 137
 MODES = ('lockstep', 'realtime')
 
 
-READY_TOPIC = '/vessel_formation/ready'
-#: every node's "connected" announcement stays available to late joiners
-READY_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                       history=HistoryPolicy.KEEP_LAST, depth=1000)   # readers: one per node
+READY_QOS = qos_profile(wire_qos.READY)
 
 
 #: last word of the start-up message that carries a node's digest before it is ready
@@ -235,6 +237,33 @@ def declare_positive(node: Node, name: str, default: float, text: str) -> float:
     return float(value)
 
 
+class Periodic:
+    """A node's periodic checks, registered once: each is an rclpy timer (served under an
+    executor) and an entry :meth:`poll` runs when due (under the nodes' lean loop, which
+    waits on the subscriptions only)."""
+
+    def __init__(self, node: Node, clock: Clock) -> None:
+        self.node, self.clock = node, clock
+        self._entries: list[list[Any]] = []    # [period s, next due s, check, timer]
+
+    def every(self, period_s: float, check: Callable[[], None]) -> None:
+        timer = self.node.create_timer(period_s, check, clock=self.clock)
+        self._entries.append([period_s, 0.0, check, timer])
+
+    def stop(self, check: Callable[[], None]) -> None:
+        for entry in [e for e in self._entries if e[2] == check]:
+            entry[3].cancel()
+            self._entries.remove(entry)
+
+    def poll(self, now: float) -> float:
+        """Run the checks due at ``now`` [s]; returns when the next one is due [s]."""
+        for entry in self._entries:
+            if now >= entry[1]:
+                entry[2]()
+                entry[1] = now + entry[0]
+        return min((e[1] for e in self._entries), default=now + 1.0)
+
+
 class EngineNode(Node):
     """Base of the role nodes; subclasses set ``ENGINE`` and may add parameters."""
 
@@ -246,6 +275,34 @@ class EngineNode(Node):
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.scenario = self._load_scenario()
         self.vessel = self._vessel_param()
+        batch_ms = self._declare_run_parameters()
+        self.scenario = self.configure(self.scenario)
+        self._make_engine()
+        self.exit_code: int | None = None
+        self.rejected: dict[str, int] = {}
+        self._ready = False
+        self._pending: list[Emission] = []
+        self._t_start = self._now()
+        self._t_progress = self._t_start
+        self._k_seen = self.engine.k
+        self._make_outputs()
+        self._make_faults()
+        self._make_inputs(batch_ms)
+        self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._make_barrier()
+        self._held_due: float | None = None    # when a held-back message must go out [wall s]
+        self.periodic = Periodic(self, self.wall)
+        self.periodic.every(0.01, self._startup_check)
+        self.periodic.every(0.25, self._watchdog)
+        self.periodic.every(1.0, self._publish_diagnostics)
+        if self.link is not None and self.link.faults.timed:
+            self.periodic.every(0.001, self._release_due)
+        if self.mode == 'realtime' and hasattr(self.engine, 'tick'):
+            self.periodic.every(self.scenario.period_ns / 1e9 / self.rate_factor, self._tick)
+
+    def _declare_run_parameters(self) -> float:
+        """mode, timeouts, recording, rate_factor; returns batch_ms (its use needs the
+        engine)."""
         self.mode = self._param('mode', 'lockstep', 'lockstep: advance only when every input '
                                 'of the step has arrived (deterministic); realtime: paced by '
                                 'the wall clock with the latest inputs held')
@@ -265,66 +322,76 @@ class EngineNode(Node):
                                'in batches this often [ms, wall]: fewer wake-ups; 0: off')
         if not isinstance(batch_ms, (int, float)) or batch_ms < 0:
             raise StartupError(f'parameter batch_ms: must be a number >= 0 (got {batch_ms!r})')
-        self.scenario = self.configure(self.scenario)
+        self.rate_factor = self._positive('rate_factor', 1.0, 'realtime mode: simulated seconds '
+                                          'per wall second')
+        return float(batch_ms)
+
+    def _make_engine(self) -> None:
+        """The lock-step engine of this node's role (ROS-free, vessel_formation.lockstep)."""
         if self.mode == 'lockstep':
             try:
                 self.scenario.faults.check_lockstep(self.scenario.source)
             except ConfigError as err:
                 raise StartupError(f'parameter scenario_file: {err}') from err
-        self.rate_factor = self._positive('rate_factor', 1.0, 'realtime mode: simulated seconds '
-                                          'per wall second')
         try:
             self.engine = self.ENGINE(self.scenario, self.vessel,
                                       realtime=self.mode == 'realtime')
         except (ConfigError, KeyError, ValueError) as err:
             raise StartupError(str(err)) from err
-        self.exit_code: int | None = None
-        self.rejected: dict[str, int] = {}
-        self._ready = False
-        self._pending: list[Emission] = []
-        self._t_start = self._now()
-        self._t_progress = self._t_start
-        self._k_seen = self.engine.k
+
+    def _make_outputs(self) -> None:
+        """The main output's publisher, and the further outputs (the simulator at sea: truth,
+        applied wrench), with the subscribers each must have before the first step."""
         out = self.engine.output_key()
         self._encode, msg_type = self._encoder(out)
         self.publisher = self.create_publisher(msg_type, out.topic, DATA_QOS)
-        #: further outputs (the simulator at sea: truth, applied wrench), no faults on them
+        self._expected = expected_subscribers(self.scenario, out, recording=self.recording)
+        #: further outputs, no faults on them
         self.extra: dict[Key, tuple[Any, Callable[[Emission], bytes], int]] = {}
         for key in self.engine.output_keys()[1:]:
             encode, extra_type = self._encoder(key)
             self.extra[key] = (self.create_publisher(extra_type, key.topic, DATA_QOS), encode,
                                expected_subscribers(self.scenario, key,
                                                     recording=self.recording))
+        #: in-process subscribers of the output (:func:`link_in_process`): called with every
+        #: payload published on DDS, in the order published
+        self.local_listeners: list[Callable[[bytes], None]] = []
+
+    def _make_faults(self) -> None:
+        """faults.topics on the main output, and faults.kill of this node."""
         faults = self.scenario.faults
-        link = faults.link(out.topic)
+        topic = self.engine.output_key().topic
+        link = faults.link(topic)
         #: faults.topics acting on this node's output (None: every message goes out as is)
-        self.link: FaultyLink[bytes] | None = (FaultyLink(link, faults.seed, out.topic)
+        self.link: FaultyLink[bytes] | None = (FaultyLink(link, faults.seed, topic)
                                                if link else None)
         self._delayed: list[tuple[float, int, bytes]] = []   # (due wall time, seq, message)
         self._seq = 0
-        kill_s = faults.kill_time_s(f'/{self.vessel}/{self.engine.role}')
+        kill_s = faults.kill_time_s(node_path(self.vessel, self.engine.role))
         #: faults.kill: the stamp from which this node is dead [ns]; None: it lives
         self.kill_at_ns = None if kill_s is None else round(kill_s * 1e9)
         #: True in a node process of its own (run_node): a kill is a real SIGKILL; in a test
         #: process the node only stops, as if it had died
         self.allow_kill = False
-        self._expected = expected_subscribers(self.scenario, out, recording=self.recording)
+
+    def _make_inputs(self, batch_ms: float) -> None:
+        """A raw subscription per input stream; nodes off the loop's critical path batch."""
+        out = self.engine.output_key()
         leaf = expected_subscribers(self.scenario, out, recording=False) == 0
         ahead = getattr(self.engine, 'window', 0) > 0     # the injector runs a window ahead
         self.batch_s = batch_ms / 1000.0 if (leaf or ahead) else 0.0
         self.inputs = []
         #: the message handler of each input topic (serialized CDR bytes in)
         self.handlers: dict[str, Callable[[bytes], None]] = {}
-        #: in-process subscribers of the output (:func:`link_in_process`): called with every
-        #: payload published on DDS, in the order published
-        self.local_listeners: list[Callable[[bytes], None]] = []
         for key in self.engine.inboxes:
             msg_cls, decode = ((Odometry, decode_odometry) if key.role == ODOM
                                else (WrenchStamped, decode_wrench))
             handler = self.handlers[key.topic] = self._callback(key, decode)
             self.inputs.append(self.create_subscription(
                 msg_cls, key.topic, handler, DATA_QOS, raw=True))
-        self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+    def _make_barrier(self) -> None:
+        """The start barrier: every node of the run connected and announced, same digest."""
         ready_nodes = self._param('ready_nodes', 0, 'nodes of the run that must be connected '
                                   'before anyone starts; 0: the scenario\'s graph (plus the '
                                   'recorder when recording)')
@@ -334,30 +401,10 @@ class EngineNode(Node):
         self.barrier = StartBarrier(self, ready_nodes or run_node_count(self.scenario,
                                                                         self.recording),
                                     self.digest)
-        # periodic checks: rclpy timers under an executor, poll() under the lean loop
-        self._periodic = [[0.01, 0.0, self._startup_check], [0.25, 0.0, self._watchdog],
-                          [1.0, 0.0, self._publish_diagnostics]]
-        self._held_due: float | None = None    # when a held-back message must go out [wall s]
-        if self.link is not None and self.link.faults.timed:
-            self._periodic.append([0.001, 0.0, self._release_due])
-            self.create_timer(0.001, self._release_due, clock=self.wall)
-        if self.mode == 'realtime' and hasattr(self.engine, 'tick'):
-            pace = self.scenario.period_ns / 1e9 / self.rate_factor
-            self._periodic.append([pace, 0.0, self._tick])
-            self.create_timer(pace, self._tick, clock=self.wall)
-        self._startup_timer = self.create_timer(0.01, self._startup_check, clock=self.wall)
-        self.create_timer(0.25, self._watchdog, clock=self.wall)
-        self.create_timer(1.0, self._publish_diagnostics, clock=self.wall)
 
     def poll(self) -> float:
-        """Run the periodic checks that are due; returns the seconds until the next one."""
-        now = self._now()
-        for entry in self._periodic:
-            period, due, check = entry
-            if now >= due:
-                check()
-                entry[1] = now + period
-        due = min(e[1] for e in self._periodic)
+        """Lean-loop hook: run the periodic checks that are due; seconds until the next."""
+        due = self.periodic.poll(self._now())
         if self._delayed:
             due = min(due, self._delayed[0][0])
         if self._held_due is not None:
@@ -604,8 +651,7 @@ class EngineNode(Node):
         self._ready = True
         self._cpu_ready = time.process_time()
         self._t_ready = self._now()
-        self._startup_timer.cancel()          # no more wake-ups at 100 Hz once running
-        self._periodic = [e for e in self._periodic if e[2] != self._startup_check]
+        self.periodic.stop(self._startup_check)    # no more wake-ups at 100 Hz once running
         self._t_progress = self._now()
         pending, self._pending = self._pending, []
         self._emit(self.engine.start() + pending)
@@ -643,7 +689,6 @@ class EngineNode(Node):
 _ODOM_FIELDS = ('pose.pose.position.x', 'pose.pose.position.y', 'pose.pose.orientation.x',
                 'pose.pose.orientation.y', 'pose.pose.orientation.z', 'pose.pose.orientation.w',
                 'twist.twist.linear.x', 'twist.twist.linear.y', 'twist.twist.angular.z')
-_WRENCH_FIELDS = ('wrench.force.x', 'wrench.force.y', 'wrench.torque.z')
 
 
 def stamp_problem(stamp: int, period_ns: int, n_steps: int) -> tuple[str, str] | None:
@@ -695,7 +740,7 @@ def decode_wrench(data: bytes, frame_id: str | None = None) -> tuple[int, Any, s
     (when given) in another frame than ``frame_id``."""
     stamp, force, torque = WrenchCodec.decode(data)
     values = (force[0], force[1], torque[2])
-    bad = first_non_finite(_WRENCH_FIELDS, values)
+    bad = first_non_finite(WRENCH_FIELD_NAMES, values)
     if bad is not None:
         return stamp, None, bad
     problem = wrench_problem(values)

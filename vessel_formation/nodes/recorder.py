@@ -25,18 +25,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosbags.typesys import Stores, get_typestore
 
-from vessel_formation.bag import (
-    ODOMETRY,
-    SCENARIO_KEY,
-    SCENARIO_TOPIC,
-    STRING,
-    WRENCH_STAMPED,
-    BagStreamWriter,
-    QosPreset,
-)
+from vessel_formation.bag import SCENARIO_KEY, WALL_FIRST_KEY, WALL_LAST_KEY, BagStreamWriter
 from vessel_formation.errors import ConfigError, VesselFormationError
-from vessel_formation.graph import ODOM
-from vessel_formation.lockstep import Key, scenario_engines
+from vessel_formation.lockstep import scenario_engines
 from vessel_formation.nodes.base import (
     DATA_QOS,
     EXIT_BAD_PARAMETER,
@@ -49,9 +40,11 @@ from vessel_formation.nodes.base import (
     lean_node_kwargs,
     scenario_digest,
 )
-from vessel_formation.nodes.cdr import stamp_ns
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
+from vessel_formation.wire.cdr import stamp_ns
+from vessel_formation.wire.names import ODOM, ODOMETRY, SCENARIO_TOPIC, STRING, WRENCH_STAMPED, Key
+from vessel_formation.wire.qos import QosPreset
 
 
 def scenario_keys(scenario: Any) -> list[Key]:
@@ -262,10 +255,8 @@ class RecorderNode(Node):
                 for what, n in sorted(self.skipped.items()):
                     self.get_logger().warning(f'not recorded: {n} messages on {what}')
             if self._wall_first_ns is not None:
-                self.writer.set_custom_data('vessel_formation.wall_first_ns',
-                                            str(self._wall_first_ns))
-                self.writer.set_custom_data('vessel_formation.wall_last_ns',
-                                            str(self._wall_last_ns))
+                self.writer.set_custom_data(WALL_FIRST_KEY, str(self._wall_first_ns))
+                self.writer.set_custom_data(WALL_LAST_KEY, str(self._wall_last_ns))
             self.writer.close()
             self.writer = None
             total = sum(self.counts.values())

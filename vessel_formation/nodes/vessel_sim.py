@@ -10,13 +10,14 @@ from dataclasses import replace
 from typing import Any
 
 from builtin_interfaces.msg import Time
-from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from vessel_formation.lockstep import Emission, SimEngine
-from vessel_formation.nodes.base import EngineNode, StartupError
+from vessel_formation.nodes.base import EngineNode, StartupError, qos_profile
 from vessel_formation.nodes.runner import run_node
 from vessel_formation.scenario import Scenario
+from vessel_formation.wire.names import CLOCK_TOPIC
+from vessel_formation.wire.qos import CLOCK
 
 
 class VesselSimNode(EngineNode):
@@ -31,7 +32,7 @@ class VesselSimNode(EngineNode):
         self.publish_clock = bool(self._param('publish_clock', False,
                                               'publish simulated time on /clock (exactly one '
                                               'node of a run)'))
-        self.clock_pub = (self.create_publisher(ClockMsg, '/clock', QoSProfile(depth=10))
+        self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, qos_profile(CLOCK))
                           if self.publish_clock else None)
         return replace(scenario, substeps=substeps)
 

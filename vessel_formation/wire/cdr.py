@@ -11,7 +11,10 @@ Decoding is hostile-input safe: a payload that is cut short, has another encapsu
 CDR little endian (``00 01``), or a string without its terminating NUL, that is not UTF-8 or
 runs past the end raises ``ValueError``. :func:`odometry_problem` and :func:`wrench_problem`
 then judge decoded values against the plausibility limits below (the nodes drop and count
-what they reject; see README "Hostile input").
+what they reject; docs/faults.md, "Hostile input").
+
+The layout constants below are the one description of where the fields sit; the bag reader's
+vectorised decoder (vessel_formation.bag) reads the same offsets.
 """
 from __future__ import annotations
 
@@ -25,6 +28,25 @@ _F64x3 = struct.Struct('<3d')
 _F64x2 = struct.Struct('<2d')
 NS = 1_000_000_000
 _CDR_LE = b'\x00\x01'           # encapsulation id of plain CDR, little endian
+
+# Layout after the header strings (Odometry: frame_id, child_frame_id; WrenchStamped:
+# frame_id), in doubles from the first 8-aligned double: pose position 3 and orientation 4,
+# its covariance 36, twist linear 3 and angular 3, its covariance 36; wrench force 3, torque 3.
+ODOM_POSE = 0
+ODOM_TWIST = 3 + 4 + 36
+ODOM_DOUBLES = ODOM_TWIST + 6 + 36
+#: the Odometry fields the project reads, by name: their index in the doubles above
+ODOM_COLUMNS = {
+    'pose.pose.position.x': ODOM_POSE, 'pose.pose.position.y': ODOM_POSE + 1,
+    'pose.pose.orientation.x': ODOM_POSE + 3, 'pose.pose.orientation.y': ODOM_POSE + 4,
+    'pose.pose.orientation.z': ODOM_POSE + 5, 'pose.pose.orientation.w': ODOM_POSE + 6,
+    'twist.twist.linear.x': ODOM_TWIST, 'twist.twist.linear.y': ODOM_TWIST + 1,
+    'twist.twist.angular.z': ODOM_TWIST + 5,
+}
+WRENCH_DOUBLES = 6
+#: the 3-DOF wrench (surge force [N], sway force [N], yaw torque [N m]) by field name
+WRENCH_COLUMNS = {'wrench.force.x': 0, 'wrench.force.y': 1, 'wrench.torque.z': 5}
+WRENCH_FIELD_NAMES = tuple(WRENCH_COLUMNS)
 
 # Plausibility limits of the fields a node reads. Finite values beyond them are physically
 # absurd for a surface vessel (they can only be corruption or a unit error) and would
@@ -108,7 +130,7 @@ def stamp_ns(data: bytes | bytearray) -> int:
 class OdometryCodec:
     """Odometry with fixed frame ids: encode (stamp, x, y, qz, qw, u, v, r), decode any."""
 
-    SIZE_AFTER_STRINGS = 8 * (3 + 4 + 36 + 6 + 36)
+    SIZE_AFTER_STRINGS = 8 * ODOM_DOUBLES
 
     def __init__(self, frame_id: str, child_frame_id: str) -> None:
         buf = bytearray(b'\0\x01\0\0') + _STAMP.pack(0, 0) + _string_bytes(frame_id)
@@ -119,7 +141,7 @@ class OdometryCodec:
         buf += b'\0' * self.SIZE_AFTER_STRINGS
         struct.pack_into('<d', buf, self._pose + 8 * 6, 1.0)      # orientation.w = 1
         self._template = bytes(buf)
-        self._twist = self._pose + 8 * (3 + 4 + 36)
+        self._twist = self._pose + 8 * ODOM_TWIST
 
     def encode(self, stamp: int, x: float, y: float, qz: float, qw: float, u: float,
                v: float, r: float) -> bytes:
@@ -139,8 +161,8 @@ class OdometryCodec:
         end = _string_end(data, _HEAD + 8)               # header.frame_id
         end = _string_end(data, end)                      # child_frame_id
         pose = _align(end, 8)
-        twist = pose + 8 * (3 + 4 + 36)
-        if twist + 8 * (6 + 36) > len(data):
+        twist = pose + 8 * ODOM_TWIST
+        if pose + 8 * ODOM_DOUBLES > len(data):
             raise ValueError('truncated Odometry')
         p = struct.unpack_from('<7d', data, pose)
         t = struct.unpack_from('<6d', data, twist)
@@ -162,7 +184,7 @@ class WrenchCodec:
         buf = bytearray(b'\0\x01\0\0') + _STAMP.pack(0, 0) + _string_bytes(frame_id)
         _pad_to(buf, 8)
         self._wrench = len(buf)
-        buf += b'\0' * (8 * 6)
+        buf += b'\0' * (8 * WRENCH_DOUBLES)
         self._template = bytes(buf)
 
     def encode(self, stamp: int, fx: float, fy: float, tz: float) -> bytes:
@@ -178,7 +200,7 @@ class WrenchCodec:
         """(stamp_ns, (fx, fy, fz), (tx, ty, tz)) of any WrenchStamped."""
         _check_header(data, 'WrenchStamped')
         wrench = _align(_string_end(data, _HEAD + 8), 8)
-        if wrench + 48 > len(data):
+        if wrench + 8 * WRENCH_DOUBLES > len(data):
             raise ValueError('truncated WrenchStamped')
         return stamp_ns(data), _F64x3.unpack_from(data, wrench), \
             _F64x3.unpack_from(data, wrench + 24)
@@ -231,8 +253,7 @@ def odometry_problem(p: tuple[float, ...], t: tuple[float, ...]) -> tuple[str, s
 
 def wrench_problem(values: tuple[float, ...]) -> tuple[str, str] | None:
     """(reason, detail) if (force.x, force.y, torque.z) exceeds :data:`MAX_WRENCH`."""
-    fields = ('wrench.force.x', 'wrench.force.y', 'wrench.torque.z')
-    for name, value in zip(fields, values, strict=True):
+    for name, value in zip(WRENCH_FIELD_NAMES, values, strict=True):
         if abs(value) > MAX_WRENCH:
             return f'{name} beyond +-{MAX_WRENCH:g}', f' (got {value!r})'
     return None

@@ -1,0 +1,303 @@
+"""The node-graph benchmarks: the paper scenario and the N-vessel sweep through
+``scripts/run_formation.sh`` (one process per node or per vessel), the in-process core with
+its step timed per role, and the one-process rclpy graph (run by
+:mod:`vessel_formation.nodes.probes` in a child process); rows, scaling and ratios."""
+from __future__ import annotations
+
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from vessel_formation import dds_profile
+from vessel_formation.bag import read_run_bag, recorded_wall_ns
+from vessel_formation.capacity import vm_hwm_mb
+from vessel_formation.cli.bench.memory import ProcessMemory
+from vessel_formation.cli.runs import RUN_FORMATION, graph_env
+from vessel_formation.scenario import load_scenario
+
+#: a per-step cost / (N + E) this many times the smallest N's is called a bend
+BEND_FACTOR = 1.25
+MODES = ('in_process', 'in_process_rclpy', 'multi_process', 'multi_process_per_vessel')
+#: JSON ``mode`` of each sweep mode (the variant is kept in ``variant``)
+MODE_FAMILY = {'in_process': 'in_process', 'in_process_rclpy': 'in_process',
+               'multi_process': 'multi_process', 'multi_process_per_vessel': 'multi_process'}
+#: large graphs (97 processes for N = 24) take long to discover each other on 2 cores
+STARTUP_TIMEOUT_S = 600.0
+#: the sweep's default modes (``in_process_rclpy`` on request: slow at large N)
+DEFAULT_MODES = ('in_process', 'multi_process', 'multi_process_per_vessel')
+#: JSON ``variant`` of each sweep mode
+VARIANT = {'in_process': 'core', 'in_process_rclpy': 'rclpy_one_process',
+           'multi_process': 'process_per_node', 'multi_process_per_vessel': 'process_per_vessel'}
+
+
+
+def env(domain: int) -> dict[str, str]:
+    """A run's environment: its domain, discovery as the run scripts set it up."""
+    out = graph_env(domain, field='--domain')
+    dds_profile.apply(out)
+    return out
+
+
+def deliveries_per_step(scenario: Any, *, recording: bool) -> int:
+    """Messages delivered per lock-step step: every stream times its subscribers."""
+    from vessel_formation.lockstep import expected_subscribers, scenario_engines
+
+    keys = [e.output_key() for e in scenario_engines(scenario)]
+    return sum(expected_subscribers(scenario, k, recording=recording) for k in keys)
+
+
+def graph_run(scenario_file: Path, duration: float | None, domain: int, *,
+               mem_interval: float = 1.0, timeout_s: float = 10.0,
+               process_per: str = 'node') -> dict[str, Any]:
+    """One run of ``scripts/run_formation.sh`` (multi-process, recording on), measured."""
+    scenario = load_scenario(scenario_file).with_overrides(duration_s=duration)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / 'bench'
+        cmd = ['bash', str(RUN_FORMATION), str(scenario_file),
+               '--duration', repr(scenario.duration_s), '--out', str(out),
+               '--timeout', repr(timeout_s), '--process-per', process_per,
+               '--startup-timeout', repr(STARTUP_TIMEOUT_S)]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        errlog = Path(tmp) / 'stderr.txt'
+        with open(errlog, 'w') as err, open(os.devnull, 'w') as devnull:
+            t0, t0_ns = time.perf_counter(), time.time_ns()
+            proc = subprocess.Popen(cmd, env=env(domain), stdout=devnull, stderr=err)
+            mem = ProcessMemory(proc.pid)
+            deadline = time.monotonic() + 3600
+            while proc.poll() is None and time.monotonic() < deadline:
+                mem.sample()
+                time.sleep(mem_interval)
+            if proc.poll() is None:
+                proc.terminate()
+            proc.wait()
+            wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if proc.returncode != 0:
+            raise RuntimeError(f'run_formation.sh failed (exit {proc.returncode}):\n'
+                               f'{errlog.read_text()[-3000:]}')
+        run = read_run_bag(out)
+        first_ns, last_ns = recorded_wall_ns(out)
+        run_phase = (last_ns - first_ns) / 1e9 if first_ns and last_ns and last_ns > first_ns \
+            else wall
+    # start-up: from launching the script to the first recorded message (every node of the
+    # run connected and announced; the first step's messages are out)
+    startup = (first_ns - t0_ns) / 1e9 if first_ns else None
+    steps = scenario.n_steps
+    per_step = deliveries_per_step(scenario, recording=True)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {'steps': steps, 'wall_total_s': wall, 'wall_run_s': run_phase,
+            'steps_per_s': steps / run_phase,
+            'real_time_factor': scenario.duration_s / run_phase,
+            'deliveries_per_step': per_step,
+            'cpu_us_per_delivery': 1e6 * cpu / (per_step * steps),
+            'cpu_s_all_processes': cpu, 'memory': mem.summary(), 'startup_s': startup,
+            'samples_recorded': {v: int(t.stamp_ns.size) for v, t in run.tracks.items()}}
+
+
+def worker_core(scenario_file: Path) -> dict[str, Any]:
+    """In this process: run_scenario with every engine's step timed (mode ``in_process``)."""
+    from vessel_formation import simulation
+    from vessel_formation.lockstep import ENGINES
+    scenario = load_scenario(scenario_file)
+    spent = dict.fromkeys(ENGINES, 0.0)
+    made = simulation.scenario_engines
+
+    def timed_engines(sc: Any) -> list[Any]:
+        engines = made(sc)
+        for engine in engines:
+            step = engine._step
+
+            def timed(k: int, _step: Any = step, _role: str = engine.role) -> Any:
+                t0 = time.thread_time()      # CPU time: other jobs of a shared machine
+                out = _step(k)               # barely change it
+                spent[_role] += time.thread_time() - t0
+                return out
+            engine._step = timed
+        return engines
+
+    simulation.scenario_engines = timed_engines
+    try:
+        cpu0, t0 = time.process_time(), time.perf_counter()
+        simulation.run_scenario(scenario)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    finally:
+        simulation.scenario_engines = made
+    samples = scenario.n_steps + 1                   # every engine steps at every sample
+    n = len(scenario.vessels)
+    role_us = {role: 1e6 * s / (samples * n) for role, s in spent.items()}
+    return {'steps': scenario.n_steps, 'wall_run_s': wall, 'cpu_s': cpu,
+            'core_us_per_vessel_step': {**role_us, 'total': sum(role_us.values())},
+            'peak_rss_mb': vm_hwm_mb(), 'nodes': 4 * n}
+
+
+def worker(kind: str, scenario_file: Path, domain: int) -> dict[str, Any]:
+    """Run a one-process mode in a fresh child process (clean memory peak and rclpy state)."""
+    module = 'vessel_formation.cli.bench' if kind == 'core' else 'vessel_formation.nodes.probes'
+    cmd = ([sys.executable, '-m', module, '--worker', 'core', '--scenario', str(scenario_file)]
+           if kind == 'core' else
+           [sys.executable, '-m', module, 'graph', '--scenario', str(scenario_file)])
+    proc = subprocess.run(cmd, env=env(domain), capture_output=True, text=True, timeout=7200)
+    if proc.returncode != 0:
+        raise RuntimeError(f'bench worker {kind} failed (exit {proc.returncode}):\n'
+                           f'{proc.stderr[-3000:]}')
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def sweep_scenarios(ns: Sequence[int], *, topology: str, shape: str, duration_s: float,
+                    rate_hz: float, seed: int, where: Path) -> list[tuple[int, int, Path]]:
+    """Write one generated scenario per N into ``where``: (n, directed edges, file)."""
+    from vessel_formation.generators import (
+        GeneratorSpec,
+        edge_count,
+        generate_config,
+        generate_yaml,
+    )
+
+    out = []
+    for n in ns:
+        spec = GeneratorSpec(n=n, topology=topology, shape=shape, duration_s=duration_s,
+                             rate_hz=rate_hz, seed=seed)
+        cfg = generate_config(spec)
+        path = where / f'{spec.scenario_name}.yaml'
+        path.write_text(generate_yaml(spec, cfg), encoding='utf-8')
+        out.append((n, edge_count(cfg), path))
+    return out
+
+
+def scaling(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per mode: cost per step / (N + E) against N, and the first N where it bends.
+
+    ``rows`` are node-graph rows with ``n``, ``edges``, ``mode`` and ``steps_per_s``. The
+    ratio is normalised by the smallest N's; a bend is the first N whose ratio exceeds
+    :data:`BEND_FACTOR`. Linear growth in N + E keeps the ratio near 1.
+    """
+    out: dict[str, Any] = {}
+    modes = sorted({r['mode'] for r in rows})
+    for mode in modes:
+        ok = sorted((r for r in rows if r['mode'] == mode and r.get('steps_per_s')),
+                    key=lambda r: r['n'])
+        if not ok:
+            continue
+        unit = [1e6 / r['steps_per_s'] / (r['n'] + r['edges']) for r in ok]
+        rel = [u / unit[0] for u in unit]
+        bend = next((r['n'] for r, x in zip(ok, rel, strict=True) if x > BEND_FACTOR), None)
+        ns = [r['n'] for r in ok]
+        if len(ok) < 2:
+            text = f'{mode}: one N only ({ns[0]}), no growth measured'
+        elif bend is None:
+            text = (f'{mode}: cost per step grows no worse than linearly in N + E over N = '
+                    f'{ns[0]}..{ns[-1]} (per-(N+E) cost within x{max(rel):.2f} of N = {ns[0]})')
+        else:
+            text = (f'{mode}: per-(N+E) cost bends at N = {bend} (x{rel[ns.index(bend)]:.2f} '
+                    f'of N = {ns[0]}; x{rel[-1]:.2f} at N = {ns[-1]})')
+        out[mode] = {'n': ns, 'us_per_step_per_n_plus_edges': unit,
+                     'relative_to_smallest_n': rel, 'bends_at_n': bend, 'statement': text}
+    return out
+
+
+def graph_row(n: int, edges: int, mode: str, scenario: Any, runs: list[dict[str, Any]],
+               name: str) -> dict[str, Any]:
+    """One node_graph row: medians over the repetitions of one (N, mode)."""
+    def med(key: str) -> float:
+        return statistics.median(r[key] for r in runs)
+
+    steps_per_s = statistics.median(r['steps'] / r['wall_run_s'] for r in runs)
+    row: dict[str, Any] = {
+        'n': n, 'mode': mode, 'scenario': name, 'edges': edges, 'steps': runs[0]['steps'],
+        'rate_hz': scenario.rate_hz, 'steps_per_s': steps_per_s,
+        'real_time_factor': steps_per_s / scenario.rate_hz,
+        'us_per_step': 1e6 / steps_per_s,
+        'us_per_step_per_n_plus_edges': 1e6 / steps_per_s / (n + edges),
+        'runs_steps_per_s': [r['steps'] / r['wall_run_s'] for r in runs]}
+    if mode == 'in_process':
+        row['core_us_per_vessel_step'] = {
+            k: statistics.median(r['core_us_per_vessel_step'][k] for r in runs)
+            for k in runs[0]['core_us_per_vessel_step']}
+    else:
+        per_step = deliveries_per_step(scenario, recording=True)
+        cpu_key = 'cpu_s_all_processes' if MODE_FAMILY[mode] == 'multi_process' else 'cpu_s'
+        row.update(deliveries_per_step=per_step,
+                   cpu_us_per_delivery=1e6 * med(cpu_key) / (per_step * runs[0]['steps']),
+                   recording=True)
+    if MODE_FAMILY[mode] == 'multi_process':
+        row['wall_total_s'] = med('wall_total_s')
+        starts = [r['startup_s'] for r in runs if r.get('startup_s') is not None]
+        row['startup_s'] = statistics.median(starts) if starts else None
+        row['memory'] = max((r['memory'] for r in runs),
+                            key=lambda m: m['node_max_mb'] or 0.0)
+    else:                                # one process: its own peak, shared by the nodes
+        row['peak_rss_mb'] = max(r['peak_rss_mb'] for r in runs)
+        if mode == 'in_process_rclpy':
+            row['peak_rss_mb_per_node'] = row['peak_rss_mb'] / runs[0]['nodes']
+    return row
+
+
+def measure_sweep(args: Any, domain: int, work: Path,
+                  say: Callable[[str], None]) -> list[dict[str, Any]]:
+    rows = []
+    for n, edges, path in sweep_scenarios(args.n, topology=args.topology, shape=args.shape,
+                                          duration_s=args.graph_duration, rate_hz=args.rate,
+                                          seed=args.seed, where=work):
+        scenario = load_scenario(path)
+        for mode in args.modes:
+            runs = []
+            try:
+                for rep in range(args.sweep_repeat):
+                    say(f'N = {n} ({edges} edges), {mode}, repetition {rep + 1}/'
+                         f'{args.sweep_repeat}')
+                    if MODE_FAMILY[mode] == 'multi_process':
+                        runs.append(graph_run(
+                            path, None, domain, mem_interval=args.mem_interval,
+                            timeout_s=args.timeout,
+                            process_per='vessel' if mode.endswith('per_vessel') else 'node'))
+                    else:
+                        runs.append(worker('core' if mode == 'in_process' else 'rclpy',
+                                            path, domain))
+                rows.append(graph_row(n, edges, mode, scenario, runs, scenario.name))
+            except (RuntimeError, subprocess.TimeoutExpired) as err:
+                say(f'N = {n}, {mode} failed: {str(err).splitlines()[0]}')
+                rows.append({'n': n, 'mode': mode, 'scenario': scenario.name, 'edges': edges,
+                             'steps_per_s': None, 'real_time_factor': None,
+                             'error': str(err)[-2000:]})
+    return rows
+
+
+def ratios(result: dict[str, Any], sweep: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The suite's ratios, each of two numbers measured in this run (None where one is
+    missing): the paper graph's steps/s over the lean DDS round-trip rate; one process per
+    vessel over one per node at N = 3 (steps/s); per N, the best multi-process mode's
+    steps/s over the in-process core's."""
+    def rate(n: int, mode: str) -> float | None:
+        return next((r['steps_per_s'] for r in sweep
+                     if r['n'] == n and r['mode'] == mode and r.get('steps_per_s')), None)
+
+    paper = next((r['steps_per_s'] for r in result.get('node_graph', [])
+                  if r.get('scenario') == 'paper'), None)
+    rt = result.get('dds_round_trips_per_s')
+    pv, pn = rate(3, 'multi_process_per_vessel'), rate(3, 'multi_process')
+    graph_vs_core = {}
+    for n in sorted({r['n'] for r in sweep}):
+        core = rate(n, 'in_process')
+        best = max((x for x in (rate(n, 'multi_process'), rate(n, 'multi_process_per_vessel'))
+                    if x), default=None)
+        graph_vs_core[str(n)] = best / core if best and core else None
+    return {'paper_graph_vs_lean_round_trip': paper / rt if paper and rt else None,
+            'per_vessel_vs_per_node_n3': pv / pn if pv and pn else None,
+            'graph_vs_core': graph_vs_core}
+
+
+def startup_table(sweep: Sequence[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+    """Start-up time [s] (script launch to first recorded message) per variant and N."""
+    out: dict[str, dict[str, float | None]] = {}
+    for r in sweep:
+        if MODE_FAMILY.get(r['mode']) == 'multi_process':
+            out.setdefault(VARIANT[r['mode']], {})[str(r['n'])] = r.get('startup_s')
+    return out
