@@ -175,9 +175,9 @@ def test_failure_mid_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.Mo
 
         targets = [(OdometryCodec, 'encode'), (WrenchCodec, 'encode')]
     else:
-        import rosbags.rosbag2
+        from vessel_formation.bag.mcap import McapWriter
 
-        targets = [(rosbags.rosbag2.Writer, 'write')]
+        targets = [(McapWriter, 'write')]
 
     def flaky_of(real):
         def flaky(*args, **kwargs):

@@ -18,8 +18,16 @@ import yaml
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
-from vessel_formation import bag
-from vessel_formation.bag import SCENARIO_KEY, BagStreamWriter, read_run_bag, repair_bag, scan_mcap
+from vessel_formation.bag import (
+    SCENARIO_KEY,
+    BagStreamWriter,
+    RunBag,
+    read_run_bag,
+    repair_bag,
+    scan_mcap,
+)
+from vessel_formation.bag import read as bag_read
+from vessel_formation.bag.layout import _typestore
 from vessel_formation.cli import bag_repair, simulate
 from vessel_formation.errors import BagError
 from vessel_formation.wire.names import SCENARIO_TOPIC
@@ -74,8 +82,8 @@ KILLED_WRITER = textwrap.dedent('''
     def write(topic, stamp, msg):
         global size, flushed
         w.write(topic, stamp, msg)
-        if mcap.stat().st_size != size:      # rosbags just wrote a whole chunk to the file
-            size, flushed = mcap.stat().st_size, w._writer.storage.channel_stats.copy()
+        if mcap.stat().st_size != size:      # the writer just wrote a whole chunk to the file
+            size, flushed = mcap.stat().st_size, dict(w._writer.flushed)
 
     for k in range(n):
         stamp = t['builtin_interfaces/msg/Time'](sec=k, nanosec=k)
@@ -88,6 +96,47 @@ KILLED_WRITER = textwrap.dedent('''
     print(flushed[1], flushed[2], flush=True)   # messages on disk per topic when killed
     os._exit(0)                                  # no close(), no metadata.yaml: a kill
 ''')
+
+
+SPAN_WRITER = textwrap.dedent('''
+    import os, sys
+    from vessel_formation.bag import BagStreamWriter
+    from vessel_formation.wire.cdr import WrenchCodec
+    out, n, span = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+    w = BagStreamWriter(out, chunk_span_s=span)
+    w.add_topic('/v/control_wrench', 'geometry_msgs/msg/WrenchStamped')
+    encode = WrenchCodec('v/base_link').encode
+    for k in range(n):                        # 100 Hz, small messages: chunks close by time
+        w.write('/v/control_wrench', k * 10**7, encode(k * 10**7, float(k), 0.0, 0.0))
+    print((n - 1) * 10**7, flush=True)       # the last log time written [ns]
+    os._exit(0)                                # killed: no close(), no metadata.yaml
+''')
+
+
+@pytest.mark.parametrize('span_s', [1.0, 0.25])
+def test_writer_killed_loses_at_most_one_chunk_span(tmp_path: Path, span_s: float) -> None:
+    """A killed writer with ``chunk_span_s`` loses only messages of the last span of log
+    time: what bag_repair restores is every message up to a point at most that far from the
+    last one written (messages are ~90 bytes: by size alone, a 1 MiB chunk holds 2.9 min)."""
+    target = tmp_path / 'run'
+    n = 3001                                    # 30 s of log time at 100 Hz
+    proc = subprocess.run([sys.executable, '-c', SPAN_WRITER, str(target), str(n),
+                           repr(span_s)], capture_output=True, text=True, timeout=120,
+                          check=True)
+    last_written = int(proc.stdout)
+    (partial,) = tmp_path.glob('run.partial-*')
+    repaired = repair_bag(partial)
+    stamps = [m[2] for m in messages(repaired.out)]
+    assert stamps == [k * 10**7 for k in range(len(stamps))]      # nothing missing before
+    lost_s = (last_written - stamps[-1]) / 1e9
+    assert 0 < lost_s <= span_s, (lost_s, len(stamps))
+    # and a writer without a span (size only) kept nothing of these 30 s
+    proc = subprocess.run([sys.executable, '-c', SPAN_WRITER.replace(
+        'chunk_span_s=span', 'chunk_span_s=None'), str(tmp_path / 'nospan'), str(n),
+        repr(span_s)], capture_output=True, text=True, timeout=120, check=True)
+    (partial,) = tmp_path.glob('nospan.partial-*')
+    with pytest.raises(BagError, match='not an MCAP file|nothing to recover'):
+        repair_bag(partial)                     # not even the header reached the file
 
 
 def test_killed_writer_is_restored_with_exactly_the_flushed_messages(
@@ -114,7 +163,7 @@ def test_killed_writer_is_restored_with_exactly_the_flushed_messages(
     got = messages(target)
     wrench_msgs = [m for m in got if m[0] == '/v/control_wrench']
     assert [m[2] for m in wrench_msgs] == [k * 10**9 + k for k in range(n_wrench)]
-    ts = bag._typestore()
+    ts = _typestore()
     for k in (0, n_wrench // 2, n_wrench - 1):
         msg = ts.deserialize_cdr(wrench_msgs[k][3], 'geometry_msgs/msg/WrenchStamped')
         assert (msg.header.stamp.sec, msg.wrench.force.x) == (k, float(k))
@@ -259,18 +308,18 @@ def test_every_channel_carries_its_type_hash(paper_bag: Path, tmp_path: Path) ->
                                         '2eda2766dfec6e0')
 
 
-def _slow_read(path: Path, monkeypatch: pytest.MonkeyPatch, **kwargs: object) -> bag.RunBag:
+def _slow_read(path: Path, monkeypatch: pytest.MonkeyPatch, **kwargs: object) -> RunBag:
     with monkeypatch.context() as m:
-        m.setattr(bag, '_scan_payloads', lambda *a: None)   # rosbags' reader
-        m.setattr(bag, '_decode_fast', lambda *a: None)     # rosbags' deserializer
+        m.setattr(bag_read, '_scan_payloads', lambda *a: None)   # rosbags' reader
+        m.setattr(bag_read, '_decode_fast', lambda *a: None)     # rosbags' deserializer
         return read_run_bag(path, **kwargs)
 
 
 def test_fast_reader_gives_the_arrays_of_rosbags(paper_bag: Path, tmp_path: Path,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     calls = []
-    real = bag._decode_fast
-    monkeypatch.setattr(bag, '_decode_fast', lambda *a: calls.append(1) or real(*a))
+    real = bag_read._decode_fast
+    monkeypatch.setattr(bag_read, '_decode_fast', lambda *a: calls.append(1) or real(*a))
     fast = read_run_bag(paper_bag)
     assert calls                                           # the fast path did run
     slow = _slow_read(paper_bag, monkeypatch)
@@ -281,7 +330,7 @@ def test_fast_reader_gives_the_arrays_of_rosbags(paper_bag: Path, tmp_path: Path
     # odd frame ids (every alignment), per-role stamps, several connections per bag
     foreign = tmp_path / 'foreign'
     rng = np.random.default_rng(3)
-    ts = bag._typestore()
+    ts = _typestore()
     t = ts.types
     with BagStreamWriter(foreign) as w:
         for i, frame in enumerate(['', 'a', 'ab', 'abc', 'abcdefgh_9']):

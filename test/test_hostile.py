@@ -48,6 +48,7 @@ from vessel_formation.validate import (
 )
 from vessel_formation.wire import cdr
 from vessel_formation.wire.cdr import OdometryCodec, WrenchCodec
+from vessel_formation.wire.names import ROLE_TYPES, ROLES
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'
@@ -1073,8 +1074,8 @@ def foreign_bag(path: Path, *, odom_x: float = 0.0, estimate: float = 1.0) -> Pa
     """A one-vessel bag with odometry x at step 20 and the estimate at step 30 as given
     (the project's writer refuses non-finite arrays; a foreign recorder does not)."""
     with bagmod.BagStreamWriter(path) as w:
-        for role in bagmod.ROLES:
-            w.add_topic(f'/v/{role}', bagmod.ROLE_TYPES[role])
+        for role in ROLES:
+            w.add_topic(f'/v/{role}', ROLE_TYPES[role])
         odom, wrench = OdometryCodec('map', 'v/base_link'), WrenchCodec('v/base_link')
         for k in range(50):
             s = k * PERIOD

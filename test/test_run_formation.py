@@ -73,6 +73,15 @@ def _kill_group(pgid: int, sig: int) -> None:
         pass
 
 
+def _default_signals() -> None:
+    """In the child: SIGINT and SIGQUIT back to their defaults. A test run started in the
+    background by a shell inherits them ignored, and bash cannot trap a signal ignored on
+    entry, so the script's SIGINT handling would silently not run (seen: a SIGINT test whose
+    run went on to its end)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGQUIT, signal.SIG_DFL)
+
+
 @contextlib.contextmanager
 def _started(args: list[str], env: dict[str, str], tag: str) -> Iterator[subprocess.Popen]:
     """scripts/run_formation.sh in a process group (session) of its own, tagged ``tag``.
@@ -84,7 +93,7 @@ def _started(args: list[str], env: dict[str, str], tag: str) -> Iterator[subproc
     """
     proc = subprocess.Popen(['bash', str(SCRIPT), *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_default_signals)
     try:
         yield proc
     finally:
@@ -229,6 +238,17 @@ def test_sigkilled_recorder_leaves_a_bag_that_bag_repair_restores(tmp_path: Path
     assert len(partial) == 1
     mcap_file = next(partial[0].rglob('*.mcap'))
     complete = len(scan_mcap(mcap_file).messages)   # every message written in full
+    # the recorder closes (and flushes) a chunk before a message a second of log time past the
+    # chunk's first (chunk_span_s): chunks hold about one second each, so a kill loses about
+    # the last second. (A chunk's log times can span more when one topic trails the others and
+    # catches up inside it: the recorder may lag a stream by up to the history depth.)
+    from vessel_formation.bag.mcap import CHUNK_HEAD, OP_CHUNK, iter_records
+    from vessel_formation.nodes.recorder import CHUNK_SPAN_S
+    data = mcap_file.read_bytes()
+    spans = [CHUNK_HEAD.unpack_from(data, r.body)[1] - CHUNK_HEAD.unpack_from(data, r.body)[0]
+             for r in iter_records(data, 8, len(data)) if r.op == OP_CHUNK and r.end <= len(data)]
+    assert len(spans) >= 3, spans
+    assert 0.9 * CHUNK_SPAN_S * 1e9 <= float(np.median(spans)) <= 1.1 * CHUNK_SPAN_S * 1e9, spans
     repaired = repair_bag(partial[0])
     assert repaired.out == out                      # the bag the recorder meant to write
     run = read_run_bag(out)

@@ -605,7 +605,8 @@ class TsmoFamilyObserver(DisturbanceObserver):
             change = 0.0
             for j in range(3):
                 a = M[j, j] + h * g.ke1
-                c = float(M[j] @ Pi) - M[j, j] * Pi[j] - b[j]
+                c = (M[j, 0] * Pi[0] + M[j, 1] * Pi[1] + M[j, 2] * Pi[2]
+                     - M[j, j] * Pi[j] - b[j])
                 r = abs(c) - thresh
                 if r <= 0.0:
                     x = 0.0

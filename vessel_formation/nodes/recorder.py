@@ -11,6 +11,7 @@ the bag with everything received so far (exit 130 or 3), so the bag is always co
 from __future__ import annotations
 
 import heapq
+import math
 import shutil
 import sys
 import time
@@ -99,6 +100,10 @@ DRAIN_QUIET_S = 0.3
 DRAIN_MAX_S = 3.0
 
 
+#: default chunk span of a recorded bag [s of log time]
+CHUNK_SPAN_S = 1.0
+
+
 class RecorderNode(Node):
     """Subscribes to every scenario topic and streams the raw messages into one bag."""
 
@@ -135,8 +140,16 @@ class RecorderNode(Node):
         self.expected = scenario.n_steps + 1
         self.final_stamp = scenario.n_steps * scenario.period_ns
         self._odom_at_end: set[str] = set()
+        chunk_span_s = param('chunk_span_s', CHUNK_SPAN_S, 'close and flush a bag chunk at '
+                             'least this often [s of log time]: a killed recorder loses at '
+                             'most about this much of the run (bag_repair restores the rest)')
+        if isinstance(chunk_span_s, bool) or not isinstance(chunk_span_s, (int, float)) \
+                or not math.isfinite(chunk_span_s) or chunk_span_s <= 0:
+            raise StartupError(f'parameter chunk_span_s: must be a number of seconds > 0 '
+                               f'(got {chunk_span_s!r})')
         try:
-            self.writer: BagStreamWriter | None = BagStreamWriter(out, force=force)
+            self.writer: BagStreamWriter | None = BagStreamWriter(
+                out, force=force, chunk_span_s=float(chunk_span_s))
         except VesselFormationError as err:
             raise StartupError(f'parameter out: {err}') from err
         self.counts: dict[str, int] = {}
