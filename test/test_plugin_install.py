@@ -184,16 +184,19 @@ def test_a_plugin_that_fails_to_import(plugin_env: dict[str, str], tmp_path: Pat
     assert not (tmp_path / 'x').exists()
 
 
+@pytest.mark.parametrize('process_per', ['node', 'vessel'])
 def test_a_failing_plugin_stops_its_node_and_the_bag_stays_readable(
-        plugin_env: dict[str, str], tmp_path: Path, ros_domain: int) -> None:
+        plugin_env: dict[str, str], tmp_path: Path, ros_domain: int, process_per: str) -> None:
     scenario = _scenario(tmp_path, 'faulty_raise', {'fail_at_s': 0.5})
     out = tmp_path / 'graph'
     env = dict(plugin_env, ROS_DOMAIN_ID=str(ros_domain))
     proc = subprocess.run(['bash', str(SCRIPT), str(scenario), '--duration', '2', '--out',
-                           str(out), '--timeout', '3'], env=env, capture_output=True,
-                          text=True, timeout=300, stdin=subprocess.DEVNULL)
+                           str(out), '--timeout', '3', '--process-per', process_per], env=env,
+                          capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
     assert proc.returncode != 0
-    assert "observer stopped" in proc.stderr and "'faulty_raise'" in proc.stderr
+    assert "observer stopped" in proc.stderr and "'faulty_raise'" in proc.stderr, proc.stderr[-3000:]
+    assert 'Traceback' not in proc.stderr           # a message, not a crash
+    assert 'failed (exit 2)' in proc.stderr, proc.stderr[-2000:]
     assert 'vf-faulty' in proc.stderr
     if out.exists():                        # whatever was recorded is a valid bag
         run = read_run_bag(out)

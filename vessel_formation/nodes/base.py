@@ -87,6 +87,8 @@ ACK_TIMEOUT_S = 10.0
 EXIT_OK = 0
 EXIT_BAD_PARAMETER = 2
 EXIT_TIMEOUT = 3
+#: an observer (a plugin) raised or returned a non-finite estimate during the run
+EXIT_OBSERVER_FAILED = 2
 #: a node ended by ``faults.kill`` (128 + SIGKILL, what a shell reports for a killed process)
 EXIT_KILLED = 137
 

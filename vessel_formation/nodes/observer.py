@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-from vessel_formation.errors import ConfigError, ObserverFailure
+from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import ObserverEngine
 from vessel_formation.nodes.base import EngineNode, StartupError, override_gains
 from vessel_formation.nodes.runner import run_node
@@ -19,9 +19,6 @@ from vessel_formation.observers import (
     read_gains_file,
 )
 from vessel_formation.scenario import Scenario
-
-#: exit status of an observer node whose (plugin) observer failed during the run
-EXIT_OBSERVER_FAILED = 2
 
 
 class ObserverNode(EngineNode):
@@ -56,11 +53,7 @@ class ObserverNode(EngineNode):
 
 
 def main(args: Any = None) -> int:
-    try:
-        return run_node(lambda: ObserverNode(), args)
-    except ObserverFailure as err:          # a plugin raised or returned NaN: stop, say why
-        print(f'error: observer stopped: {err}', file=sys.stderr)
-        return EXIT_OBSERVER_FAILED
+    return run_node(lambda: ObserverNode(), args)
 
 
 if __name__ == '__main__':

@@ -28,7 +28,12 @@ from rclpy.signals import SignalHandlerGuardCondition, SignalHandlerOptions
 
 from vessel_formation import dds_profile
 from vessel_formation.errors import ConfigError, ObserverFailure
-from vessel_formation.nodes.base import EXIT_BAD_PARAMETER, StartupError, link_in_process
+from vessel_formation.nodes.base import (
+    EXIT_BAD_PARAMETER,
+    EXIT_OBSERVER_FAILED,
+    StartupError,
+    link_in_process,
+)
 
 EXIT_INTERRUPTED = 130
 #: set to 1 to log the lean loop's counters when a node process ends
@@ -227,9 +232,10 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
         traceback.print_exc()
         status = 1
         return status
-    except ObserverFailure:      # a plugin observer failed: its node's main says so and exits
-        status = 1
-        raise
+    except ObserverFailure as err:    # a plugin observer raised or returned NaN: stop, say why
+        print(f'error: observer stopped: {err}', file=sys.stderr)
+        status = EXIT_OBSERVER_FAILED
+        return status
     except Exception:  # noqa: BLE001 -- the process ends in `finally`: say why first
         traceback.print_exc()
         status = 1
