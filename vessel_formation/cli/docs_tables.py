@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from vessel_formation import studies as st
+from vessel_formation.cli.bench.report import table as bench_table
 from vessel_formation.cli.common import run_main
 from vessel_formation.cli.paper_table import ESTIMATORS, ivb_lines, table1_lines
 from vessel_formation.errors import ConfigError
@@ -51,6 +52,8 @@ DATA_SOURCES: dict[str, tuple[str, Callable[[dict[str, Any]], dict[str, Any] | N
     'paper_report.json': ('paper/graph_tsmo.report.json', lambda r: r),
     **{f'study_{name}.json': (f'studies/{name}/result.json', lambda r: r)
        for name in st.STUDY_NAMES},
+    # `bench --json > results/bench.json`
+    'bench.json': ('bench.json', lambda r: r),
 }
 
 #: the paper's per-vessel claims of Section IV-A (reference/xiao2017-seed-paper.txt)
@@ -133,6 +136,18 @@ def _study(name: str, table: Callable[[dict[str, Any]], list[str]]) -> Callable[
     return build
 
 
+def _bench(data: Path) -> list[str]:
+    """The table ``bench`` printed, from its JSON, and the command and machine of the run."""
+    r = _load(data, 'bench.json')
+    m = r.get('machine', {})
+    load = m.get('load_average')
+    return [_source('bench.json', {}, f" {m.get('cpus', '?')} cores, Python "
+                    f"{m.get('python', '?')}, load average at the end "
+                    f"{', '.join(f'{x:.1f}' for x in load) if load else 'unknown'}; "
+                    f"{r.get('wall_s', 0.0):.0f} s in all."), '',
+            '```', bench_table(r, r.get('runs', {})), '```']
+
+
 #: block name -> builder of its lines (from docs/data/)
 BUILDERS: dict[str, Callable[[Path], list[str]]] = {
     'paper_vessels': _paper_vessels,
@@ -144,6 +159,7 @@ BUILDERS: dict[str, Callable[[Path], list[str]]] = {
     'noise_search': _study('noise', lambda r: st.search_table(r['search'])),
     'noise_verified': _study('noise', lambda r: st.verified_table(r.get('verified') or [])),
     'bound': _study('bound', st.bound_table),
+    'bench': _bench,
 }
 
 

@@ -69,14 +69,16 @@ def table(result: dict[str, Any], rows: dict[str, list[float]]) -> str:
                   f"{result['sweep']['duration_s']:g} s simulated, lock-step)",
                   f"{'N':>3} {'edges':>5}  {'mode':<25}{'steps/s':>9}{'x real':>8}"
                   f"{'us/step':>10}{'us/(N+E)':>10}{'deliv':>7}{'peak MB/node':>14}"]
+        mode_of = {v: k for k, v in VARIANT.items()}   # JSON rows: mode family + variant
         for r in sweep:
+            mode = mode_of.get(r.get('variant', ''), r['mode'])
             if r.get('steps_per_s') is None:
-                lines.append(f"{r['n']:>3} {r['edges']:>5}  {r['mode']:<25}   failed: "
+                lines.append(f"{r['n']:>3} {r['edges']:>5}  {mode:<25}   failed: "
                              f"{r['error'].splitlines()[0][:50]}")
                 continue
             mem = (r['memory']['node_max_mb'] if 'memory' in r
                    else r.get('peak_rss_mb_per_node'))
-            lines.append(f"{r['n']:>3} {r['edges']:>5}  {r['mode']:<25}"
+            lines.append(f"{r['n']:>3} {r['edges']:>5}  {mode:<25}"
                          f"{r['steps_per_s']:>9.0f}{r['real_time_factor']:>8.2f}"
                          f"{r['us_per_step']:>10.0f}{r['us_per_step_per_n_plus_edges']:>10.1f}"
                          f"{r.get('deliveries_per_step', '-'):>7}"
