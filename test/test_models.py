@@ -118,6 +118,64 @@ def test_n_equals_C_plus_D(name: str) -> None:
             rtol=1e-12, atol=1e-12)
 
 
+def _reference_n_nu_dot(m: VesselModel, u: float, v: float, r: float, f: tuple[float, ...]
+                        ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The loop form the compiled kernels replaced (models._compile_kernels), term by term."""
+    M, q = m.M.ravel().tolist(), m.M_inv.ravel().tolist()
+    a = M[3] * u + M[4] * v + M[5] * r
+    b = M[0] * u + M[1] * v + M[2] * r
+    out = [-a * r, b * r, a * u - b * v]
+    w, x = (1.0, abs(u), u * u, abs(v), abs(r)), (u, v, r)
+    for k, key in enumerate(('D0', 'D_abs_u', 'D_uu', 'D_abs_v', 'D_abs_r')):
+        D = getattr(m, key)
+        for i in range(3):
+            for j in range(3):
+                if D[i, j] != 0.0:
+                    out[i] += float(D[i, j]) * w[k] * x[j]
+    e = [f[i] - out[i] for i in range(3)]
+    acc = tuple(q[3 * i] * e[0] + q[3 * i + 1] * e[1] + q[3 * i + 2] * e[2] for i in range(3))
+    return tuple(out), acc
+
+
+FULL_MODEL = VesselModel(                  # every damping term and coupling nonzero
+    name='full', M=[[30.0, 0.5, -0.25], [0.5, 40.0, 2.0], [-0.25, 2.0, 5.0]],
+    D0=[[1.0, 0.1, -0.2], [0.3, 2.0, 0.4], [-0.5, 0.6, 3.0]],
+    D_abs_u=np.full((3, 3), 0.7), D_uu=[[4.0, -1.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.1]],
+    D_abs_v=np.full((3, 3), -0.3) + 2.0 * np.eye(3), D_abs_r=np.full((3, 3), 0.9))
+
+
+@pytest.mark.parametrize('name', sorted(PRESETS) + ['full'])
+def test_compiled_kernels_equal_the_loop_form(name: str) -> None:
+    """The straight-line kernels reproduce the term-by-term form exactly: bit for bit, and
+    where a result is zero, as a number (they leave out products with zero entries of M and
+    M^-1, which can change only the sign of a zero sum)."""
+    m = FULL_MODEL if name == 'full' else preset(name)
+    rng = np.random.default_rng(11)
+    special = np.array([0.0, -0.0, 1e-300, -1e-300, 2.5, -3.0])
+    for _ in range(3000):
+        x = rng.normal(size=6) * rng.choice([1e-4, 1.0, 30.0], size=6)
+        pick = rng.random(6) < 0.25
+        x[pick] = rng.choice(special, size=int(pick.sum()))
+        u, v, r, f1, f2, f3 = x.tolist()
+        n_ref, acc_ref = _reference_n_nu_dot(m, u, v, r, (f1, f2, f3))
+        got = (m.n_floats(u, v, r), m.nu_dot_floats(u, v, r, f1, f2, f3),
+               m.nu_dot_stage(1.0, 0.5, u, v, r, f1, f2, f3))
+        want = (n_ref, acc_ref, acc_ref)
+        for g, w_ in zip(got, want):     # float ==: same bits, or zeros of either sign
+            assert g == w_, (name, x.tolist())
+
+
+def test_compiled_kernels_survive_pickle_and_deepcopy() -> None:
+    import copy
+    import pickle
+    m = FULL_MODEL
+    for clone in (pickle.loads(pickle.dumps(m)), copy.deepcopy(m)):
+        assert clone == m
+        assert clone.n_floats(0.3, -0.2, 0.1) == m.n_floats(0.3, -0.2, 0.1)
+        assert clone.nu_dot_stage(0.0, 0.0, 0.3, -0.2, 0.1, 1.0, 2.0, 3.0) == \
+            m.nu_dot_stage(0.0, 0.0, 0.3, -0.2, 0.1, 1.0, 2.0, 3.0)
+
+
 @pytest.mark.parametrize('name', PAPER_PRESETS)
 def test_D_dissipative_on_operating_box(name: str) -> None:
     """nu^T D(nu) nu > 0 for nu != 0 on |u| <= 2, |v| <= 1, |r| <= 1 (grid check).

@@ -156,25 +156,42 @@ def rhs(accel: Accel, t: float, psi: float, u: float, v: float, r: float, f1: fl
 def integrate(accel: Accel, state: State, t0: float, h: float, substeps: int,
               wrench: Wrench) -> State:
     """Classic RK4 over [t0, t0 + h] in ``substeps`` sub-steps on plain floats (no numpy):
-    ``wrench(t)`` is evaluated at the stage times t0 + i h/substeps and their midpoints."""
+    ``wrench(t)`` is evaluated at the stage times t0 + i h/substeps and their midpoints.
+
+    :func:`rhs` written out at each of the four stages (the same arithmetic in the same
+    order: it runs 4 x substeps times per vessel and sample, where a call per stage costs
+    more than the kinematics)."""
     x, y, psi, u, v, r = state
     hs = h / substeps
     half = 0.5 * hs
     sixth = hs / 6.0
+    cos, sin = math.cos, math.sin
     f_start = wrench(t0)
     for i in range(substeps):
         ts = t0 + i * hs
         tm = ts + half
         te = t0 + (i + 1) * hs
-        f_mid = wrench(tm)
+        g1, g2, g3 = wrench(tm)
+        # stage 1 at (ts, state)
+        c, s = cos(psi), sin(psi)
+        ku1, kv1, kr1 = accel(ts, psi, u, v, r, *f_start)
+        kx1, ky1, kp1 = c * u - s * v, s * u + c * v, r
+        # stage 2 at the midpoint from stage 1
+        p2, u2, v2, r2 = psi + half * kp1, u + half * ku1, v + half * kv1, r + half * kr1
+        c, s = cos(p2), sin(p2)
+        ku2, kv2, kr2 = accel(tm, p2, u2, v2, r2, g1, g2, g3)
+        kx2, ky2, kp2 = c * u2 - s * v2, s * u2 + c * v2, r2
+        # stage 3 at the midpoint from stage 2
+        p3, u3, v3, r3 = psi + half * kp2, u + half * ku2, v + half * kv2, r + half * kr2
+        c, s = cos(p3), sin(p3)
+        ku3, kv3, kr3 = accel(tm, p3, u3, v3, r3, g1, g2, g3)
+        kx3, ky3, kp3 = c * u3 - s * v3, s * u3 + c * v3, r3
+        # stage 4 at the end from stage 3
         f_end = wrench(te)
-        kx1, ky1, kp1, ku1, kv1, kr1 = rhs(accel, ts, psi, u, v, r, *f_start)
-        kx2, ky2, kp2, ku2, kv2, kr2 = rhs(accel, tm, psi + half * kp1, u + half * ku1,
-                                           v + half * kv1, r + half * kr1, *f_mid)
-        kx3, ky3, kp3, ku3, kv3, kr3 = rhs(accel, tm, psi + half * kp2, u + half * ku2,
-                                           v + half * kv2, r + half * kr2, *f_mid)
-        kx4, ky4, kp4, ku4, kv4, kr4 = rhs(accel, te, psi + hs * kp3, u + hs * ku3,
-                                           v + hs * kv3, r + hs * kr3, *f_end)
+        p4, u4, v4, r4 = psi + hs * kp3, u + hs * ku3, v + hs * kv3, r + hs * kr3
+        c, s = cos(p4), sin(p4)
+        ku4, kv4, kr4 = accel(te, p4, u4, v4, r4, *f_end)
+        kx4, ky4, kp4 = c * u4 - s * v4, s * u4 + c * v4, r4
         x += sixth * (kx1 + 2.0 * kx2 + 2.0 * kx3 + kx4)
         y += sixth * (ky1 + 2.0 * ky2 + 2.0 * ky3 + ky4)
         psi += sixth * (kp1 + 2.0 * kp2 + 2.0 * kp3 + kp4)

@@ -24,7 +24,7 @@ layout for scenarios with an environment or actuators (docs/sea_state.md).
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -93,6 +93,9 @@ class VesselModel:
     _m: tuple[float, ...] = field(init=False, repr=False)
     _minv: tuple[float, ...] = field(init=False, repr=False)
     _dterms: tuple[tuple[int, int, int, float], ...] = field(init=False, repr=False)
+    #: (n, nu_dot, nu_dot_stage) compiled for this model's coefficients (_compile_kernels)
+    _kernels: tuple[Callable[..., tuple[float, float, float]], ...] = field(
+        init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -135,6 +138,17 @@ class VesselModel:
                     if D[i, j] != 0.0:
                         terms.append((i, k, j, float(D[i, j])))
         object.__setattr__(self, '_dterms', tuple(terms))
+        object.__setattr__(self, '_kernels', _compile_kernels(self))
+
+    # the compiled kernels are not picklable: rebuild them (deepcopy, process pools)
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        del state['_kernels']
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        object.__setattr__(self, '_kernels', _compile_kernels(self))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, VesselModel):
@@ -170,39 +184,39 @@ class VesselModel:
         """Restoring forces g(eta) [N, N, N*m]: zero, as for every vessel in the paper."""
         return np.zeros(3)
 
+    # The three plain-float kernels below are compiled per model from its nonzero damping
+    # terms (see _compile_kernels): n_floats, nu_dot_floats and nu_dot_stage.
+
     def n_floats(self, u: float, v: float, r: float) -> tuple[float, float, float]:
         """``C(nu) nu + D(nu) nu`` as three plain floats (the allocation-free kernel of n)."""
-        m = self._m
-        a = m[3] * u + m[4] * v + m[5] * r
-        b = m[0] * u + m[1] * v + m[2] * r
-        # C(nu) nu = [-a r, b r, a u - b v]
-        out = [-a * r, b * r, a * u - b * v]
-        w = (1.0, abs(u), u * u, abs(v), abs(r))
-        x = (u, v, r)
-        for i, k, j, c in self._dterms:
-            out[i] += c * w[k] * x[j]
-        return out[0], out[1], out[2]
+        return self._kernels[0](u, v, r)
 
     def n(self, nu: np.ndarray) -> np.ndarray:
         """Hydrodynamic part ``n(nu) = C(nu) nu + D(nu) nu`` [N, N, N*m] of eq. (5)."""
         u, v, r = nu.tolist() if isinstance(nu, np.ndarray) else (float(x) for x in nu)
-        return np.array(self.n_floats(u, v, r))
+        return np.array(self._kernels[0](u, v, r))
 
     def nu_dot_floats(self, u: float, v: float, r: float, f1: float, f2: float,
                       f3: float) -> tuple[float, float, float]:
         """``M^-1 (f - n(nu))`` as plain floats, with f the total body wrench (g = 0)."""
-        n1, n2, n3 = self.n_floats(u, v, r)
-        e1, e2, e3 = f1 - n1, f2 - n2, f3 - n3
-        q = self._minv
-        return (q[0] * e1 + q[1] * e2 + q[2] * e3,
-                q[3] * e1 + q[4] * e2 + q[5] * e3,
-                q[6] * e1 + q[7] * e2 + q[8] * e3)
+        return self._kernels[1](u, v, r, f1, f2, f3)
 
-    def nu_dot_stage(self, t: float, psi: float, u: float, v: float, r: float, f1: float,
-                     f2: float, f3: float) -> tuple[float, float, float]:
-        """:meth:`nu_dot_floats` with the stage time [s] and heading [rad] the RK4 integrator
-        passes to every right-hand side (calm water: neither matters)."""
-        return self.nu_dot_floats(u, v, r, f1, f2, f3)
+    @property
+    def nu_dot_stage(self) -> Callable[..., tuple[float, float, float]]:
+        """``(t, psi, u, v, r, f1, f2, f3) -> M^-1 (f - n(nu))``: :meth:`nu_dot_floats` with
+        the stage time [s] and heading [rad] the RK4 integrator passes to every right-hand
+        side (calm water: neither matters). A plain function (no bound-method call)."""
+        return self._kernels[2]
+
+    @property
+    def n_kernel(self) -> Callable[[float, float, float], tuple[float, float, float]]:
+        """:meth:`n_floats` as a plain function ``(u, v, r) -> n`` (for hot loops)."""
+        return self._kernels[0]
+
+    @property
+    def nu_dot_kernel(self) -> Callable[..., tuple[float, float, float]]:
+        """:meth:`nu_dot_floats` as a plain function ``(u, v, r, f1, f2, f3) -> nu_dot``."""
+        return self._kernels[1]
 
     def nu_dot(self, eta: np.ndarray, nu: np.ndarray, tau_total: np.ndarray) -> np.ndarray:
         """Body acceleration ``M^-1 (tau_total - n(nu) - g(eta))``, eq. (5).
@@ -217,6 +231,61 @@ class VesselModel:
         """Kinetic energy ``0.5 nu^T M nu`` [J]."""
         nu = np.asarray(nu, dtype=float)
         return 0.5 * float(nu @ self.M @ nu)
+
+
+def _compile_kernels(model: VesselModel) -> tuple[Callable[..., tuple[float, float, float]], ...]:
+    """``n(nu)``, ``M^-1 (f - n(nu))`` and the RK4 stage form of the latter as straight-line
+    functions of plain floats, compiled for this model's coefficients (as dataclasses and
+    namedtuple compile their methods). They run 16 times per vessel and sample (4 RK4 stages
+    x 4 sub-steps), where a loop over the damping terms and three nested calls cost more
+    than the arithmetic.
+
+    The arithmetic of the reference form (kept in the test suite), operation for operation::
+
+        a = m21 u + m22 v + m23 r;  b = m11 u + m12 v + m13 r
+        n = [-a r, b r, a u - b v];  n_i += c w_k x_j  for every nonzero D_k[i, j] = c,
+            w = (1, |u|, u^2, |v|, |r|), x = (u, v, r), in the order (k, i, j)
+        nu_dot = M^-1 (f - n), rows summed left to right
+
+    except that products with a zero entry of M or M^-1 are left out of their sums. That
+    gives the same numbers: adding a zero changes a sum only where the sum is itself zero,
+    and then at most the sign of that zero (test_models checks it).
+    Only finite floats (validated) enter the source, as their exact ``repr``.
+    """
+    m, q = model._m, model._minv
+
+    def lit(x: float) -> str:
+        return f'({float(x)!r})'
+
+    weights = ('', 'au', 'uu', 'av', 'ar')
+    speeds = ('u', 'v', 'r')
+    used = {k for _, k, _, _ in model._dterms}
+
+    def dot(coefs: Sequence[float], names: Sequence[str]) -> str:
+        terms = [f'{lit(c)} * {x}' for c, x in zip(coefs, names) if c != 0.0]
+        return ' + '.join(terms) if terms else '0.0'
+
+    body = [f'a = {dot(m[3:6], speeds)}', f'b = {dot(m[0:3], speeds)}']
+    body += [line for k, line in ((1, 'au = abs(u)'), (2, 'uu = u * u'), (3, 'av = abs(v)'),
+                                  (4, 'ar = abs(r)')) if k in used]
+    rows = ['-a * r', 'b * r', 'a * u - b * v']          # C(nu) nu
+    for i, k, j, c in model._dterms:                       # D(nu) nu, term by term
+        rows[i] += (f' + {lit(c)} * {speeds[j]}' if k == 0
+                    else f' + {lit(c)} * {weights[k]} * {speeds[j]}')
+    body += [f'n{i} = {row}' for i, row in enumerate(rows)]
+    accel = body + ['e1 = f1 - n0', 'e2 = f2 - n1', 'e3 = f3 - n2',
+                    'return (' + ', '.join(dot(q[3 * i:3 * i + 3], ('e1', 'e2', 'e3'))
+                                           for i in range(3)) + ')']
+
+    def define(signature: str, lines: list[str]) -> str:
+        return f'def {signature}:\n' + ''.join(f'    {line}\n' for line in lines)
+
+    source = (define('n_floats(u, v, r)', body + ['return n0, n1, n2'])
+              + define('nu_dot_floats(u, v, r, f1, f2, f3)', accel)
+              + define('nu_dot_stage(t, psi, u, v, r, f1, f2, f3)', accel))
+    namespace: dict[str, Any] = {}
+    exec(compile(source, f'<kernels of vessel model {model.name!r}>', 'exec'), namespace)
+    return namespace['n_floats'], namespace['nu_dot_floats'], namespace['nu_dot_stage']
 
 
 # -- presets ------------------------------------------------------------------------------
