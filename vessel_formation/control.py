@@ -150,6 +150,10 @@ class FormationController:
         self._norm = self.b + sum(self.neighbour_weights.values())
         self._kp, self._ki, self._kd = _f3(gains.kp), _f3(gains.ki), _f3(gains.kd)
         self._tau_max = _f3(gains.tau_max)
+        # per-step constants of _error: the reference line's terms (recomputed when
+        # ``reference`` is replaced), each neighbour's weight and offset
+        self._ref: tuple[LineReference, tuple[float, ...]] | None = None
+        self._nb = tuple((j, a_ij, *self._off[j]) for j, a_ij in self.neighbour_weights.items())
         self._state = _PidState()
 
     @property
@@ -169,38 +173,45 @@ class FormationController:
               neighbours: Mapping[str, tuple[np.ndarray, np.ndarray]]
               ) -> tuple[np.ndarray, np.ndarray]:
         """Formation error e_i and its rate (world frame), see the module docstring."""
-        nb = {j: (_f3(e), _f3(n)) for j, (e, n) in neighbours.items()}
+        nb = {j: (*_f3(e), *_f3(n)) for j, (e, n) in neighbours.items()}
         e, e_dot = self._error(float(t), _f3(eta), _f3(nu), nb)
         return np.array(e), np.array(e_dot)
 
-    def _error(self, t: float, eta: _F3, nu: _F3, nb: Mapping[str, tuple[_F3, _F3]]
+    def _error(self, t: float, eta: _F3, nu: _F3,
+               nb: Mapping[str, tuple[float, float, float, float, float, float]]
                ) -> tuple[_F3, _F3]:
+        """e_i and its rate from floats; ``nb`` maps a neighbour to (x, y, psi, u, v, r)."""
         dx, dy, dp = self._off[self.vessel]
-        ox, oy, op = eta[0] - dx, eta[1] - dy, eta[2] - dp
-        rx, ry, rp = _rate(eta[2], nu)
+        px = eta[2]
+        ox, oy, op = eta[0] - dx, eta[1] - dy, px - dp
+        cos, sin = math.cos, math.sin
+        c, s = cos(px), sin(px)                                  # eta_dot = J(psi) nu, (4)
+        u, v, r = nu
+        rx, ry, rp = c * u - s * v, s * u + c * v, r
         e0 = e1 = e2 = 0.0
         f0 = f1 = f2 = 0.0
         b = self.b
         if b:
             ref = self.reference
-            c, s = math.cos(ref.course_rad), math.sin(ref.course_rad)
-            U = ref.speed_m_s
-            e0 += b * (ox - (ref.start[0] + U * t * c))
-            e1 += b * (oy - (ref.start[1] + U * t * s))
-            e2 += b * ssa_float(op - ref.course_rad)
+            if self._ref is None or self._ref[0] is not ref:
+                self._ref = (ref, (ref.start[0], ref.start[1], ref.course_rad, ref.speed_m_s,
+                                   math.cos(ref.course_rad), math.sin(ref.course_rad)))
+            x0, y0, course, U, c, s = self._ref[1]
+            e0 += b * (ox - (x0 + U * t * c))
+            e1 += b * (oy - (y0 + U * t * s))
+            e2 += b * ssa_float(op - course)
             f0 += b * (rx - U * c)
             f1 += b * (ry - U * s)
             f2 += b * (rp - 0.0)
-        for j, a_ij in self.neighbour_weights.items():
-            (jx, jy, jp), nu_j = nb[j]
-            kx, ky, kp = self._off[j]
-            qx, qy, qp = _rate(jp, nu_j)
+        for j, a_ij, kx, ky, kp in self._nb:
+            jx, jy, jp, ju, jv, jr = nb[j]
+            c, s = cos(jp), sin(jp)
             e0 += a_ij * (ox - (jx - kx))
             e1 += a_ij * (oy - (jy - ky))
             e2 += a_ij * ssa_float(op - (jp - kp))
-            f0 += a_ij * (rx - qx)
-            f1 += a_ij * (ry - qy)
-            f2 += a_ij * (rp - qp)
+            f0 += a_ij * (rx - (c * ju - s * jv))
+            f1 += a_ij * (ry - (s * ju + c * jv))
+            f2 += a_ij * (rp - jr)
         n = self._norm
         return (e0 / n, e1 / n, e2 / n), (f0 / n, f1 / n, f2 / n)
 
@@ -215,16 +226,17 @@ class FormationController:
         """
         st = self._state
         own_eta, own_nu = _f3(eta), _f3(nu)
-        nb = {j: (_f3(e), _f3(n)) for j, (e, n) in neighbours.items()}
+        nb = {j: (*_f3(e), *_f3(n)) for j, (e, n) in neighbours.items()}
         est = None if tau_hat is None else _f3(tau_hat)
-        values = [*own_eta, *own_nu, *(x for pair in nb.values() for v in pair for x in v)]
-        if est is not None:
-            values += est
-        if not math.isfinite(t) or not all(map(math.isfinite, values)):
+        isfinite = math.isfinite
+        if not (isfinite(t) and all(map(isfinite, own_eta)) and all(map(isfinite, own_nu))
+                and all(all(map(isfinite, x)) for x in nb.values())
+                and (est is None or all(map(isfinite, est)))):
             raise ValueError(f'{self.vessel}: non-finite input rejected at t={t!r}')
-        missing = set(self.neighbour_weights) - set(neighbours)
-        if missing:
-            raise ValueError(f'{self.vessel}: missing neighbour odometry {sorted(missing)}')
+        if len(nb) != len(self._nb) or not all(j in nb for j, *_ in self._nb):
+            missing = set(self.neighbour_weights) - set(neighbours)
+            if missing:
+                raise ValueError(f'{self.vessel}: missing neighbour odometry {sorted(missing)}')
         if st.t is not None:
             if t == st.t:
                 return self.command
@@ -232,37 +244,35 @@ class FormationController:
                 raise ValueError(f'{self.vessel}: stamp {t!r} s older than last {st.t!r} s')
         (e0, e1, e2), (f0, f1, f2) = self._error(float(t), own_eta, own_nu, nb)
         c, s = math.cos(own_eta[2]), math.sin(own_eta[2])
-        kp, ki, kd = self._kp, self._ki, self._kd
+        kp0, kp1, kp2 = self._kp
+        ki0, ki1, ki2 = self._ki
+        kd0, kd1, kd2 = self._kd
         ff = est if self.gains.feedforward else None
+        # the PID's world-frame part without the integral, then J(psi)^T (...) [- tau_hat]
+        p0, p1, p2 = -(kp0 * e0), -(kp1 * e1), -(kp2 * e2)
+        m0, m1, m2 = self._tau_max
 
-        def body_command(i: _F3) -> _F3:
+        def body_command(i0: float, i1: float, i2: float) -> _F3:
             """J(psi)^T (-Kp e - Ki integral - Kd e_dot) [- tau_hat]."""
-            w0 = -(kp[0] * e0) - ki[0] * i[0] - kd[0] * f0
-            w1 = -(kp[1] * e1) - ki[1] * i[1] - kd[1] * f1
-            w2 = -(kp[2] * e2) - ki[2] * i[2] - kd[2] * f2
+            w0 = p0 - ki0 * i0 - kd0 * f0
+            w1 = p1 - ki1 * i1 - kd1 * f1
+            w2 = p2 - ki2 * i2 - kd2 * f2
             t0, t1, t2 = c * w0 + s * w1, -s * w0 + c * w1, w2
             if ff is not None:
                 return t0 - ff[0], t1 - ff[1], t2 - ff[2]
             return t0, t1, t2
 
         integral = st.integral
-        lim = self._tau_max
         if st.t is not None:
             dt = t - st.t
-            candidate = (st.integral[0] + dt * e0, st.integral[1] + dt * e1,
-                         st.integral[2] + dt * e2)
-            unsat = body_command(candidate)
-            held = body_command(st.integral)
-            deeper_into_saturation = any(abs(x) > m and abs(x) > abs(y)
-                                         for x, y, m in zip(unsat, held, lim))
-            integral = st.integral if deeper_into_saturation else candidate
-        tau = tuple(min(max(x, -m), m) for x, m in zip(body_command(integral), lim))
+            candidate = (integral[0] + dt * e0, integral[1] + dt * e1, integral[2] + dt * e2)
+            x0, x1, x2 = body_command(*candidate)
+            y0, y1, y2 = body_command(*integral)
+            # conditional integration: frozen if it drives a saturated axis deeper
+            if not ((abs(x0) > m0 and abs(x0) > abs(y0)) or (abs(x1) > m1 and abs(x1) > abs(y1))
+                    or (abs(x2) > m2 and abs(x2) > abs(y2))):
+                integral = candidate
+        x0, x1, x2 = body_command(*integral)
+        tau = (min(max(x0, -m0), m0), min(max(x1, -m1), m1), min(max(x2, -m2), m2))
         self._state = _PidState(integral=integral, t=float(t), command=tau)
         return np.array(tau)
-
-
-def _rate(psi: float, nu: _F3) -> _F3:
-    """eta_dot = J(psi) nu, eq. (4)."""
-    c, s = math.cos(psi), math.sin(psi)
-    u, v, r = nu
-    return c * u - s * v, s * u + c * v, r
