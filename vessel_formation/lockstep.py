@@ -12,6 +12,7 @@ Values: odometry is ``(eta, nu)`` (what a consumer decodes: psi through the quat
 """
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -92,6 +93,8 @@ class Emission(NamedTuple):
 def _finite(value: Any) -> bool:
     if isinstance(value, tuple):
         return all(_finite(v) for v in value)
+    if type(value) is np.ndarray and value.ndim == 1 and value.dtype.kind == 'f':
+        return all(map(math.isfinite, value.tolist()))    # a wrench or a pose: 3 floats
     return bool(np.all(np.isfinite(value)))
 
 
@@ -139,11 +142,15 @@ class Inbox:
     def drop_before(self, stamp_ns: int) -> None:
         """Forget samples older than ``stamp_ns`` (consumed steps), except the newest of them
         (the value a zero-order hold still needs in real-time mode)."""
-        old = sorted(s for s in self._items if s < stamp_ns)
-        for s in old[:-1]:
-            del self._items[s]
-        if old:                        # older than a sample already used: of no more use
-            self.floor = max(self.floor, old[-1])
+        old = [s for s in self._items if s < stamp_ns]
+        if not old:
+            return
+        if len(old) > 1:
+            old.sort()
+            for s in old[:-1]:
+                del self._items[s]
+        # older than a sample already used: of no more use
+        self.floor = max(self.floor, old[-1])
 
     def latest_stamp(self, stamp_ns: int) -> int | None:
         """Stamp of the newest sample at or before ``stamp_ns``, or None."""
@@ -301,13 +308,16 @@ class SimEngine(Engine):
         #: sensor noise on the published nu (faults.velocity_noise_std); None: exact
         self.noise = VelocityNoise(scenario.faults, vessel) if scenario.faults.noisy else None
         self._dist_role = DISTURBANCE_PROFILE if self.at_sea else DISTURBANCE_TRUE
+        self._k_ctrl, self._k_dist = Key(vessel, CONTROL_WRENCH), Key(vessel, self._dist_role)
+        self._k_odom, self._k_true = Key(vessel, ODOM), Key(vessel, DISTURBANCE_TRUE)
+        self._k_applied = Key(vessel, APPLIED_WRENCH)
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
-        return [Key(self.vessel, CONTROL_WRENCH), Key(self.vessel, self._dist_role)]
+        return [self._k_ctrl, self._k_dist]
 
     def output_key(self) -> Key:
-        return Key(self.vessel, ODOM)
+        return self._k_odom
 
     def output_keys(self) -> list[Key]:
         keys = [Key(self.vessel, ODOM)]
@@ -324,8 +334,7 @@ class SimEngine(Engine):
         if k == 0:
             return []
         s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
-        return [(Key(self.vessel, CONTROL_WRENCH), s0), (Key(self.vessel, self._dist_role), s0),
-                (Key(self.vessel, self._dist_role), s1)]
+        return [(self._k_ctrl, s0), (self._k_dist, s0), (self._k_dist, s1)]
 
     def _advance(self) -> list[Emission]:
         if self.realtime and self.k > 0:
@@ -344,8 +353,8 @@ class SimEngine(Engine):
         out: list[Emission] = []
         if k > 0:
             s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
-            dist = self.inboxes[Key(self.vessel, self._dist_role)]
-            ctrl = self.inboxes[Key(self.vessel, CONTROL_WRENCH)]
+            dist = self.inboxes[self._k_dist]
+            ctrl = self.inboxes[self._k_ctrl]
             if self.realtime:                  # zero-order hold of whatever has arrived
                 tau = self.applied_command(ctrl, s0)
                 d0 = dist.latest(s0)
@@ -357,18 +366,18 @@ class SimEngine(Engine):
                 tau, d0, d1 = ctrl.get(s0), dist.get(s0), dist.get(s1)
             if self.thrusters is not None:
                 tau, _ = self.thrusters.step(tau)
-                out.append(Emission(Key(self.vessel, APPLIED_WRENCH), s0, tau))
+                out.append(Emission(self._k_applied, s0, tau))
             t0 = stamp_to_s(s0)
             self.sim.advance(t0, stamp_to_s(s1) - t0, tau, d0, d1)
         s = self.clock.stamp(k)
-        nu = self.sim.nu.copy() if self.noise is None else self.noise(self.sim.nu)
-        out.append(Emission(self.output_key(), s, (self.sim.eta.copy(), nu)))
+        nu = self.sim.nu if self.noise is None else self.noise(self.sim.nu)   # fresh arrays
+        out.append(Emission(self._k_odom, s, (self.sim.eta, nu)))
         if self.at_sea:
-            out.append(Emission(Key(self.vessel, DISTURBANCE_TRUE), s, self.truth(s)))
+            out.append(Emission(self._k_true, s, self.truth(s)))
         if self.thrusters is not None and k == self.clock.n_steps:
             # the end-of-run sample: the thrust reached at t_n (the command stamped t_n is
             # never applied; the run ends)
-            out.append(Emission(Key(self.vessel, APPLIED_WRENCH), s, self.thrusters.wrench()))
+            out.append(Emission(self._k_applied, s, self.thrusters.wrench()))
         return out
 
     def truth(self, stamp_ns: int) -> np.ndarray:
@@ -397,22 +406,24 @@ class InjectorEngine(Engine):
                  window: int = 0) -> None:
         #: samples ahead of the odometry; default one second of samples (at least 10)
         self.window = window or max(10, round(scenario.rate_hz))
+        self._k_odom = Key(vessel, ODOM)
+        self._k_out = Key(vessel, DISTURBANCE_PROFILE if scenario.at_sea else DISTURBANCE_TRUE)
+        self._disturbance = scenario.vessels[vessel].disturbance
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
-        return [Key(self.vessel, ODOM)]
+        return [self._k_odom]
 
     def trigger(self) -> Key | None:
         return None                            # it runs ahead: odometry gaps change nothing
 
     def output_key(self) -> Key:
-        return Key(self.vessel, DISTURBANCE_PROFILE if self.scenario.at_sea
-                   else DISTURBANCE_TRUE)
+        return self._k_out
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
         if k <= self.window:
             return []
-        key, stamp = Key(self.vessel, ODOM), self.clock.stamp(k - self.window)
+        key, stamp = self._k_odom, self.clock.stamp(k - self.window)
         if self.realtime:                      # any odometry that recent will do (gaps)
             newest = self.inboxes[key].latest_stamp(self.clock.stamp(self.clock.n_steps))
             if newest is not None and newest >= stamp:
@@ -420,12 +431,11 @@ class InjectorEngine(Engine):
         return [(key, stamp)]
 
     def sample(self, stamp_ns: int) -> np.ndarray:
-        return np.asarray(self.scenario.vessels[self.vessel].disturbance(stamp_to_s(stamp_ns)),
-                          dtype=float)
+        return np.asarray(self._disturbance(stamp_to_s(stamp_ns)), dtype=float)
 
     def _step(self, k: int) -> list[Emission]:
         s = self.clock.stamp(k)
-        return [Emission(self.output_key(), s, self.sample(s))]
+        return [Emission(self._k_out, s, self.sample(s))]
 
 
 class ObserverEngine(Engine):
@@ -441,23 +451,24 @@ class ObserverEngine(Engine):
         #: the wrench the observer assumes: commanded, or applied (actuators.observer_input)
         self.wrench_key = Key(vessel, APPLIED_WRENCH if scenario.observer_uses_applied(vessel)
                               else CONTROL_WRENCH)
+        self._k_odom, self._k_out = Key(vessel, ODOM), Key(vessel, DISTURBANCE_ESTIMATE)
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
-        return [Key(self.vessel, ODOM), self.wrench_key]
+        return [self._k_odom, self.wrench_key]
 
     def output_key(self) -> Key:
-        return Key(self.vessel, DISTURBANCE_ESTIMATE)
+        return self._k_out
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
-        need = [(Key(self.vessel, ODOM), self.clock.stamp(k))]
+        need = [(self._k_odom, self.clock.stamp(k))]
         if k > 0 and not self.realtime:
             need.append((self.wrench_key, self.clock.stamp(k - 1)))
         return need
 
     def _step(self, k: int) -> list[Emission]:
         s = self.clock.stamp(k)
-        _, nu = self.inboxes[Key(self.vessel, ODOM)].get(s)
+        _, nu = self.inboxes[self._k_odom].get(s)
         ctrl = self.inboxes[self.wrench_key]
         if k == 0:
             tau = np.zeros(3)
@@ -465,7 +476,7 @@ class ObserverEngine(Engine):
             tau = self.applied_command(ctrl, self.clock.stamp(k - 1))
         else:
             tau = ctrl.get(self.clock.stamp(k - 1))
-        return [Emission(self.output_key(), s, self.observer.update(stamp_to_s(s), nu, tau))]
+        return [Emission(self._k_out, s, self.observer.update(stamp_to_s(s), nu, tau))]
 
 
 class ControllerEngine(Engine):
@@ -480,17 +491,21 @@ class ControllerEngine(Engine):
         self.feedforward = scenario.controller.feedforward
         #: real-time mode: stamp and value of the last command computed from fresh inputs
         self._fresh: tuple[int, np.ndarray] | None = None
+        self._k_odom, self._k_est = Key(vessel, ODOM), Key(vessel, DISTURBANCE_ESTIMATE)
+        self._k_out = Key(vessel, CONTROL_WRENCH)
+        #: (neighbour, its odometry key), in the graph's order
+        self._k_nb = tuple((j, Key(j, ODOM)) for j in self.controller.neighbour_weights)
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
-        keys = [Key(self.vessel, ODOM)]
-        keys += [Key(j, ODOM) for j in self.controller.neighbour_weights]
+        keys = [self._k_odom]
+        keys += [key for _, key in self._k_nb]
         if self.feedforward:
-            keys.append(Key(self.vessel, DISTURBANCE_ESTIMATE))
+            keys.append(self._k_est)
         return keys
 
     def output_key(self) -> Key:
-        return Key(self.vessel, CONTROL_WRENCH)
+        return self._k_out
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
         s = self.clock.stamp(k)
@@ -500,7 +515,7 @@ class ControllerEngine(Engine):
 
     def _step(self, k: int) -> list[Emission]:
         s = self.clock.stamp(k)
-        eta, nu = self.inboxes[Key(self.vessel, ODOM)].get(s)
+        eta, nu = self.inboxes[self._k_odom].get(s)
         if self.realtime:                      # neighbour data held up to hold_timeout_s
             neighbours = {j: self.inboxes[Key(j, ODOM)].held(s, self.hold_ns)
                           for j in self.controller.neighbour_weights}
@@ -520,12 +535,11 @@ class ControllerEngine(Engine):
             cmd = self.controller.update(stamp_to_s(s), eta, nu, neighbours, est)
             self._fresh = (s, cmd)
             return [Emission(self.output_key(), s, cmd)]
-        neighbours = {j: self.inboxes[Key(j, ODOM)].get(s)
-                      for j in self.controller.neighbour_weights}
-        est = (self.inboxes[Key(self.vessel, DISTURBANCE_ESTIMATE)].get(s)
-               if self.feedforward else None)
+        inboxes = self.inboxes
+        neighbours = {j: inboxes[key].get(s) for j, key in self._k_nb}
+        est = inboxes[self._k_est].get(s) if self.feedforward else None
         cmd = self.controller.update(stamp_to_s(s), eta, nu, neighbours, est)
-        return [Emission(self.output_key(), s, cmd)]
+        return [Emission(self._k_out, s, cmd)]
 
 
 ENGINES: dict[str, type[Engine]] = {

@@ -24,7 +24,7 @@ layout for scenarios with an environment or actuators (docs/sea_state.md).
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -73,6 +73,10 @@ class VesselModel:
         :class:`~vessel_formation.actuators.ThrusterLayout` (model files: ``hull:``,
         ``thrusters:``), used only when a scenario has an environment or actuators.
 
+    n_floats, nu_dot_floats, nu_dot_stage:
+        The model's terms on plain floats, as functions compiled for its coefficients
+        (see :func:`_compile_kernels`): the simulator's and observers' hot path.
+
     All arrays are stored as read-only float64 copies. ``M_inv`` is cached. Equality
     compares the name and every array exactly (the dynamics, not hull or thrusters).
     """
@@ -93,8 +97,18 @@ class VesselModel:
     _m: tuple[float, ...] = field(init=False, repr=False)
     _minv: tuple[float, ...] = field(init=False, repr=False)
     _dterms: tuple[tuple[int, int, int, float], ...] = field(init=False, repr=False)
-    #: (n, nu_dot, nu_dot_stage) compiled for this model's coefficients (_compile_kernels)
-    _kernels: tuple[Callable[..., tuple[float, float, float]], ...] = field(
+    #: ``(u, v, r) -> C(nu) nu + D(nu) nu`` as three plain floats (the allocation-free
+    #: kernel of :meth:`n`)
+    n_floats: Callable[[float, float, float], tuple[float, float, float]] = field(
+        init=False, repr=False, compare=False)
+    #: ``(u, v, r, f1, f2, f3) -> M^-1 (f - n(nu))`` as plain floats, f the total body
+    #: wrench (g = 0)
+    nu_dot_floats: Callable[..., tuple[float, float, float]] = field(
+        init=False, repr=False, compare=False)
+    #: ``(t, psi, u, v, r, f1, f2, f3) ->`` :attr:`nu_dot_floats`, with the stage time [s]
+    #: and heading [rad] the RK4 integrator passes to every right-hand side (calm water:
+    #: neither matters)
+    nu_dot_stage: Callable[..., tuple[float, float, float]] = field(
         init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -138,17 +152,21 @@ class VesselModel:
                     if D[i, j] != 0.0:
                         terms.append((i, k, j, float(D[i, j])))
         object.__setattr__(self, '_dterms', tuple(terms))
-        object.__setattr__(self, '_kernels', _compile_kernels(self))
+        self._set_kernels()
+
+    def _set_kernels(self) -> None:
+        """The three float kernels, compiled for this model (plain functions, no bound-method
+        call: they run 16 times per vessel and sample)."""
+        for key, kernel in zip(_KERNELS, _compile_kernels(self)):
+            object.__setattr__(self, key, kernel)
 
     # the compiled kernels are not picklable: rebuild them (deepcopy, process pools)
     def __getstate__(self) -> dict[str, Any]:
-        state = dict(self.__dict__)
-        del state['_kernels']
-        return state
+        return {k: v for k, v in self.__dict__.items() if k not in _KERNELS}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        object.__setattr__(self, '_kernels', _compile_kernels(self))
+        self._set_kernels()
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, VesselModel):
@@ -184,39 +202,10 @@ class VesselModel:
         """Restoring forces g(eta) [N, N, N*m]: zero, as for every vessel in the paper."""
         return np.zeros(3)
 
-    # The three plain-float kernels below are compiled per model from its nonzero damping
-    # terms (see _compile_kernels): n_floats, nu_dot_floats and nu_dot_stage.
-
-    def n_floats(self, u: float, v: float, r: float) -> tuple[float, float, float]:
-        """``C(nu) nu + D(nu) nu`` as three plain floats (the allocation-free kernel of n)."""
-        return self._kernels[0](u, v, r)
-
     def n(self, nu: np.ndarray) -> np.ndarray:
         """Hydrodynamic part ``n(nu) = C(nu) nu + D(nu) nu`` [N, N, N*m] of eq. (5)."""
         u, v, r = nu.tolist() if isinstance(nu, np.ndarray) else (float(x) for x in nu)
-        return np.array(self._kernels[0](u, v, r))
-
-    def nu_dot_floats(self, u: float, v: float, r: float, f1: float, f2: float,
-                      f3: float) -> tuple[float, float, float]:
-        """``M^-1 (f - n(nu))`` as plain floats, with f the total body wrench (g = 0)."""
-        return self._kernels[1](u, v, r, f1, f2, f3)
-
-    @property
-    def nu_dot_stage(self) -> Callable[..., tuple[float, float, float]]:
-        """``(t, psi, u, v, r, f1, f2, f3) -> M^-1 (f - n(nu))``: :meth:`nu_dot_floats` with
-        the stage time [s] and heading [rad] the RK4 integrator passes to every right-hand
-        side (calm water: neither matters). A plain function (no bound-method call)."""
-        return self._kernels[2]
-
-    @property
-    def n_kernel(self) -> Callable[[float, float, float], tuple[float, float, float]]:
-        """:meth:`n_floats` as a plain function ``(u, v, r) -> n`` (for hot loops)."""
-        return self._kernels[0]
-
-    @property
-    def nu_dot_kernel(self) -> Callable[..., tuple[float, float, float]]:
-        """:meth:`nu_dot_floats` as a plain function ``(u, v, r, f1, f2, f3) -> nu_dot``."""
-        return self._kernels[1]
+        return np.array(self.n_floats(u, v, r))
 
     def nu_dot(self, eta: np.ndarray, nu: np.ndarray, tau_total: np.ndarray) -> np.ndarray:
         """Body acceleration ``M^-1 (tau_total - n(nu) - g(eta))``, eq. (5).
@@ -233,59 +222,105 @@ class VesselModel:
         return 0.5 * float(nu @ self.M @ nu)
 
 
-def _compile_kernels(model: VesselModel) -> tuple[Callable[..., tuple[float, float, float]], ...]:
-    """``n(nu)``, ``M^-1 (f - n(nu))`` and the RK4 stage form of the latter as straight-line
-    functions of plain floats, compiled for this model's coefficients (as dataclasses and
-    namedtuple compile their methods). They run 16 times per vessel and sample (4 RK4 stages
-    x 4 sub-steps), where a loop over the damping terms and three nested calls cost more
-    than the arithmetic.
+#: the attributes holding the compiled kernels, in the order _compile_kernels returns them
+_KERNELS = ('n_floats', 'nu_dot_floats', 'nu_dot_stage')
 
-    The arithmetic of the reference form (kept in the test suite), operation for operation::
+
+def _compile_kernels(model: VesselModel) -> tuple[Callable[..., tuple[float, float, float]], ...]:
+    """``n(nu)``, ``M^-1 (f - n(nu))`` and the RK4 stage form of the latter as closures over
+    plain floats. They run 16 times per vessel and sample (4 RK4 stages x 4 sub-steps), where
+    a loop over the damping terms and nested calls cost more than the arithmetic.
+
+    The arithmetic is the reference form's (kept in the test suite), operation for operation::
 
         a = m21 u + m22 v + m23 r;  b = m11 u + m12 v + m13 r
         n = [-a r, b r, a u - b v];  n_i += c w_k x_j  for every nonzero D_k[i, j] = c,
             w = (1, |u|, u^2, |v|, |r|), x = (u, v, r), in the order (k, i, j)
         nu_dot = M^-1 (f - n), rows summed left to right
 
-    except that products with a zero entry of M or M^-1 are left out of their sums. That
-    gives the same numbers: adding a zero changes a sum only where the sum is itself zero,
-    and then at most the sign of that zero (test_models checks it).
-    Only finite floats (validated) enter the source, as their exact ``repr``.
+    For the damping patterns of the presets, n is written out (:func:`_n_kernel`), leaving
+    out the products with zero entries of M in a and b. That gives the same numbers: adding
+    a zero changes a sum only where the sum is itself zero, and then at most the sign of that
+    zero (test_models checks it). Other models take the loop. No code is generated (the core
+    never uses exec or eval).
     """
-    m, q = model._m, model._minv
+    n, nu_dot_stage = _n_kernel(model)
+    if nu_dot_stage is None:
+        q0, q1, q2, q3, q4, q5, q6, q7, q8 = model._minv
 
-    def lit(x: float) -> str:
-        return f'({float(x)!r})'
+        def nu_dot_stage(t: float, psi: float, u: float, v: float, r: float, f1: float,
+                         f2: float, f3: float) -> tuple[float, float, float]:
+            n0, n1, n2 = n(u, v, r)
+            e1, e2, e3 = f1 - n0, f2 - n1, f3 - n2
+            return (q0 * e1 + q1 * e2 + q2 * e3, q3 * e1 + q4 * e2 + q5 * e3,
+                    q6 * e1 + q7 * e2 + q8 * e3)
 
-    weights = ('', 'au', 'uu', 'av', 'ar')
-    speeds = ('u', 'v', 'r')
-    used = {k for _, k, _, _ in model._dterms}
+    def nu_dot_floats(u: float, v: float, r: float, f1: float, f2: float, f3: float
+                      ) -> tuple[float, float, float]:
+        return nu_dot_stage(0.0, 0.0, u, v, r, f1, f2, f3)
 
-    def dot(coefs: Sequence[float], names: Sequence[str]) -> str:
-        terms = [f'{lit(c)} * {x}' for c, x in zip(coefs, names) if c != 0.0]
-        return ' + '.join(terms) if terms else '0.0'
+    return n, nu_dot_floats, nu_dot_stage
 
-    body = [f'a = {dot(m[3:6], speeds)}', f'b = {dot(m[0:3], speeds)}']
-    body += [line for k, line in ((1, 'au = abs(u)'), (2, 'uu = u * u'), (3, 'av = abs(v)'),
-                                  (4, 'ar = abs(r)')) if k in used]
-    rows = ['-a * r', 'b * r', 'a * u - b * v']          # C(nu) nu
-    for i, k, j, c in model._dterms:                       # D(nu) nu, term by term
-        rows[i] += (f' + {lit(c)} * {speeds[j]}' if k == 0
-                    else f' + {lit(c)} * {weights[k]} * {speeds[j]}')
-    body += [f'n{i} = {row}' for i, row in enumerate(rows)]
-    accel = body + ['e1 = f1 - n0', 'e2 = f2 - n1', 'e3 = f3 - n2',
-                    'return (' + ', '.join(dot(q[3 * i:3 * i + 3], ('e1', 'e2', 'e3'))
-                                           for i in range(3)) + ')']
 
-    def define(signature: str, lines: list[str]) -> str:
-        return f'def {signature}:\n' + ''.join(f'    {line}\n' for line in lines)
+#: damping terms (row i, weight k, column j) of the patterns written out in _n_kernel
+_PATTERN_DIAGONAL = ((0, 0, 0), (1, 0, 1), (2, 0, 2))         # the paper's followers
+_PATTERN_CYBERSHIP = ((0, 0, 0), (1, 0, 1), (1, 0, 2), (2, 0, 1), (2, 0, 2), (0, 1, 0),
+                      (0, 2, 0), (1, 3, 1), (1, 3, 2), (2, 3, 1), (2, 3, 2), (1, 4, 1),
+                      (1, 4, 2), (2, 4, 1), (2, 4, 2))           # CyberShip II, both presets
 
-    source = (define('n_floats(u, v, r)', body + ['return n0, n1, n2'])
-              + define('nu_dot_floats(u, v, r, f1, f2, f3)', accel)
-              + define('nu_dot_stage(t, psi, u, v, r, f1, f2, f3)', accel))
-    namespace: dict[str, Any] = {}
-    exec(compile(source, f'<kernels of vessel model {model.name!r}>', 'exec'), namespace)
-    return namespace['n_floats'], namespace['nu_dot_floats'], namespace['nu_dot_stage']
+
+def _n_kernel(model: VesselModel) -> tuple[Callable[[float, float, float],
+                                                   tuple[float, float, float]],
+                                          Callable[..., tuple[float, float, float]] | None]:
+    """``(u, v, r) -> C(nu) nu + D(nu) nu`` for :func:`_compile_kernels`, and for the
+    diagonal pattern the whole stage acceleration with n written out in it (None else)."""
+    m = model._m
+    pattern = tuple((i, k, j) for i, k, j, _ in model._dterms)
+    c = [x for _, _, _, x in model._dterms]
+    if pattern == _PATTERN_DIAGONAL and m[1] == m[2] == m[3] == m[5] == 0.0 \
+            and model._minv[1] == model._minv[2] == model._minv[5] == 0.0:
+        b0, a1 = m[0], m[4]
+        d0, d1, d2 = c
+
+        q0, q4, q8 = model._minv[0], model._minv[4], model._minv[8]
+
+        def n_diagonal(u: float, v: float, r: float) -> tuple[float, float, float]:
+            a, b = a1 * v, b0 * u
+            return -a * r + d0 * u, b * r + d1 * v, a * u - b * v + d2 * r
+
+        def stage_diagonal(t: float, psi: float, u: float, v: float, r: float, f1: float,
+                           f2: float, f3: float) -> tuple[float, float, float]:
+            a, b = a1 * v, b0 * u
+            return (q0 * (f1 - (-a * r + d0 * u)), q4 * (f2 - (b * r + d1 * v)),
+                    q8 * (f3 - (a * u - b * v + d2 * r)))
+        return n_diagonal, stage_diagonal
+    if pattern == _PATTERN_CYBERSHIP and m[1] == m[2] == m[3] == 0.0:
+        b0, a1, a2 = m[0], m[4], m[5]
+        (x00, y11, y12, z11, z12, xu00, xuu00, yv11, yv12, zv11, zv12, yr11, yr12, zr11,
+         zr12) = c
+
+        def n_cybership(u: float, v: float, r: float) -> tuple[float, float, float]:
+            a, b = a1 * v + a2 * r, b0 * u
+            av, ar = abs(v), abs(r)
+            return (-a * r + x00 * u + xu00 * abs(u) * u + xuu00 * (u * u) * u,
+                    b * r + y11 * v + y12 * r + yv11 * av * v + yv12 * av * r
+                    + yr11 * ar * v + yr12 * ar * r,
+                    a * u - b * v + z11 * v + z12 * r + zv11 * av * v + zv12 * av * r
+                    + zr11 * ar * v + zr12 * ar * r)
+        return n_cybership, None
+    m0, m1, m2, m3, m4, m5 = m[:6]
+    terms = model._dterms
+
+    def n_general(u: float, v: float, r: float) -> tuple[float, float, float]:
+        a = m3 * u + m4 * v + m5 * r
+        b = m0 * u + m1 * v + m2 * r
+        out = [-a * r, b * r, a * u - b * v]
+        w = (1.0, abs(u), u * u, abs(v), abs(r))
+        x = (u, v, r)
+        for i, k, j, coef in terms:
+            out[i] += coef * w[k] * x[j]
+        return out[0], out[1], out[2]
+    return n_general, None
 
 
 # -- presets ------------------------------------------------------------------------------

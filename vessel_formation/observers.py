@@ -297,21 +297,18 @@ def gains_to_config(gains: Any) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------- observer core
 
-class _MassMatrix:
-    """``M @ x`` for a 3x3 matrix in scalar arithmetic (rows summed left to right)."""
+def _mass_matrix(M: Any) -> Callable[[float, float, float], tuple[float, float, float]]:
+    """``(a, b, c) -> M @ [a, b, c]`` for a 3x3 matrix in scalar arithmetic (rows summed left
+    to right), a plain function over the nine entries (it runs three times per sample)."""
+    m = np.asarray(M, dtype=float)
+    if m.shape != (3, 3):
+        raise ValueError(f'the mass matrix must be 3x3, got shape {m.shape}')
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m.tolist()
 
-    __slots__ = ('rows',)
-
-    def __init__(self, M: Any) -> None:
-        m = np.asarray(M, dtype=float)
-        if m.shape != (3, 3):
-            raise ValueError(f'the mass matrix must be 3x3, got shape {m.shape}')
-        self.rows = tuple(tuple(float(x) for x in row) for row in m)
-
-    def __call__(self, a: float, b: float, c: float) -> tuple[float, float, float]:
-        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = self.rows
+    def mx(a: float, b: float, c: float) -> tuple[float, float, float]:
         return (m00 * a + m01 * b + m02 * c, m10 * a + m11 * b + m12 * c,
                 m20 * a + m21 * b + m22 * c)
+    return mx
 
 
 class DisturbanceObserver:
@@ -326,7 +323,7 @@ class DisturbanceObserver:
     def __init__(self, model: Model, *, lag_compensation: bool = True) -> None:
         self.model = model
         self.lag_compensation = as_bool(lag_compensation, 'lag_compensation')
-        self._Mx = _MassMatrix(model.M)
+        self._Mx = _mass_matrix(model.M)
         n_floats = getattr(model, 'n_floats', None)
         if n_floats is None:
             def n_floats(u: float, v: float, r: float) -> tuple[float, float, float]:
