@@ -32,6 +32,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
+from operator import mul
 from typing import Any
 
 import numpy as np
@@ -201,7 +202,10 @@ class Allocator:
         full = [0.0] * self.r
         for i, (a, b, c) in self._rows(self._all):      # the plain pseudo-inverse first
             full[i] = a * t1 + b * t2 + c * t3
-        if all(lo <= x <= hi for x, lo, hi in zip(full, lower, upper)):
+        for x, lo, hi in zip(full, lower, upper):
+            if not lo <= x <= hi:
+                break
+        else:
             return full, False
         f = [0.0] * self.r
         free = [True] * self.r
@@ -226,8 +230,8 @@ class Allocator:
             if not over or not any(free):
                 break
         # the part the layout can produce: never reverse a DOF of it
-        want = [sum(b * x for b, x in zip(row, full)) for row in self._brows]
-        got = [sum(b * x for b, x in zip(row, f)) for row in self._brows]
+        want = [sum(map(mul, row, full)) for row in self._brows]
+        got = [sum(map(mul, row, f)) for row in self._brows]
         tol = 1e-9 * (1.0 + max(abs(w) for w in want))
         if any(g * w < -tol for g, w in zip(got, want)):
             scale = 1.0                                  # the pseudo-inverse, scaled in
@@ -260,12 +264,14 @@ class ThrusterBank:
     def step(self, tau_cmd: Any) -> tuple[np.ndarray, bool]:
         """Allocate the command, advance the thrusters one interval; returns the applied
         wrench [N, N, N m] held over that interval and whether allocation saturated."""
-        t1, t2, t3 = (float(x) for x in tau_cmd)
+        t1, t2, t3 = (tau_cmd.tolist() if isinstance(tau_cmd, np.ndarray)
+                      else (float(x) for x in tau_cmd))
         cmd, sat = self.allocator.allocate_floats(t1, t2, t3)
         f = self.f
-        for i, (c, dec, mx) in enumerate(zip(cmd, self.decay, self.max_step)):
-            step = c + (f[i] - c) * dec - f[i]
-            f[i] += mx if step > mx else (-mx if step < -mx else step)
+        for i, c in enumerate(cmd):
+            fi, mx = f[i], self.max_step[i]
+            step = c + (fi - c) * self.decay[i] - fi
+            f[i] = fi + (mx if step > mx else (-mx if step < -mx else step))
         self.steps += 1
         self.saturated_steps += int(sat)
         return self.wrench(), sat
@@ -273,7 +279,7 @@ class ThrusterBank:
     def wrench(self) -> np.ndarray:
         """The wrench of the thrust reached [N, N, N m]."""
         f = self.f
-        return np.array([sum(b * x for b, x in zip(row, f)) for row in self._b])
+        return np.array([sum(map(mul, row, f)) for row in self._b])
 
 
 class ObserverInput(str, Enum):

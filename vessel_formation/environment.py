@@ -580,7 +580,7 @@ class VesselEnvironment:
             self._drift = (0.5 * RHO_WATER * G * hull.beam_m * a2,
                            0.5 * RHO_WATER * G * hull.length_m * a2)
         self._chunk_k0 = -1
-        self._chunk: np.ndarray | None = None
+        self._chunk: list[tuple[float, ...]] = []
         self._k = -1
         self._g = [0.0] * 10
         self._last_key: tuple[Any, ...] | None = None
@@ -610,13 +610,14 @@ class VesselEnvironment:
                 cols += [c.series(t)[:, 0] for c in self._waves6]
             else:
                 cols += [np.zeros(CHUNK)] * 6
-            self._chunk = np.column_stack(cols)
+            rows = np.column_stack(cols).tolist()      # plain floats, once per chunk
+            if self.current is not None:
+                gm = self.current.gm_time_constant_s is not None
+                for i, row in enumerate(rows):
+                    row[0] = self._gm_speed(k0 + i) if gm else self.current.speed_m_s
+            self._chunk = [tuple(row) for row in rows]
             self._chunk_k0 = k0
-        row = self._chunk[k - k0].tolist()
-        if self.current is not None:
-            row[0] = (self._gm_speed(k) if self.current.gm_time_constant_s is not None
-                      else self.current.speed_m_s)
-        return tuple(row)
+        return self._chunk[k - k0]
 
     def _wind_waves(self, row: tuple[float, ...], c: float, s: float, u: float, v: float
                     ) -> tuple[float, float, float]:
@@ -693,7 +694,7 @@ class VesselEnvironment:
         the model's acceleration of nu_r. At the interval's start it is exactly the force
         :meth:`lumped` reports (test_environment checks it)."""
         g = self._g                  # [t0, 1/h, X0, Y0, N0, dX, dY, dN, Vc0, dVc], begin()
-        nu_dot = self.model.nu_dot_floats
+        stage = self.model.nu_dot_stage
         cos, sin = math.cos, math.sin
         has_c = self.current is not None
         cc, sc = (self._cc, self._sc) if has_c else (0.0, 0.0)
@@ -705,13 +706,13 @@ class VesselEnvironment:
             f2 += g[3] + f * g[6]
             f3 += g[4] + f * g[7]
             if not has_c:
-                return nu_dot(u, v, r, f1, f2, f3)
+                return stage(t, psi, u, v, r, f1, f2, f3)
             c = cos(psi)
             s = sin(psi)
             vc = g[8] + f * g[9]
             uc = vc * (cc * c + sc * s)
             vcb = vc * (sc * c - cc * s)
-            a1, a2, a3 = nu_dot(u - uc, v - vcb, r, f1, f2, f3)
+            a1, a2, a3 = stage(t, psi, u - uc, v - vcb, r, f1, f2, f3)
             return a1 + r * vcb, a2 - r * uc, a3
         return accel
 
@@ -719,13 +720,19 @@ class VesselEnvironment:
         """The environment's disturbance in the observer's model form at a sample:
         ``tau_d = tau_wind + tau_wave + M nu_c_dot + n(nu) - n(nu_r)`` [N, N, N m]."""
         u, v, r = (float(x) for x in nu)
+        return np.array(self.lumped_floats(t, psi, u, v, r))
+
+    def lumped_floats(self, t: float, psi: float, u: float, v: float, r: float
+                      ) -> tuple[float, float, float]:
+        """:meth:`lumped` of plain floats (it runs at every sample of every vessel)."""
         X, Y, N, ur, vr, ucd, vcd = self.loads(t, psi, u, v, r)
         m = self._m
-        n1, n2, n3 = self.model.n_floats(u, v, r)
-        q1, q2, q3 = self.model.n_floats(ur, vr, r)
-        return np.array([X + m[0] * ucd + m[1] * vcd + n1 - q1,
-                         Y + m[3] * ucd + m[4] * vcd + n2 - q2,
-                         N + m[6] * ucd + m[7] * vcd + n3 - q3])
+        n = self.model.n_floats
+        n1, n2, n3 = n(u, v, r)
+        q1, q2, q3 = n(ur, vr, r)
+        return (X + m[0] * ucd + m[1] * vcd + n1 - q1,
+                Y + m[3] * ucd + m[4] * vcd + n2 - q2,
+                N + m[6] * ucd + m[7] * vcd + n3 - q3)
 
 
 def vessel_environment(model: Any, hull: HullParticulars | None, env: EnvironmentConfig,

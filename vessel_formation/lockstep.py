@@ -387,7 +387,10 @@ class SimEngine(Engine):
         tau_d = np.asarray(self.scenario.vessels[self.vessel].disturbance(t), dtype=float)
         if self.sim.env is None:
             return tau_d
-        return tau_d + self.sim.env.lumped(t, float(self.sim.eta[2]), self.sim.nu)
+        _, _, psi, u, v, r = self.sim.state
+        d1, d2, d3 = tau_d.tolist()
+        e1, e2, e3 = self.sim.env.lumped_floats(t, psi, u, v, r)
+        return np.array([d1 + e1, d2 + e2, d3 + e3])
 
 
 class InjectorEngine(Engine):
