@@ -116,6 +116,8 @@ def rk4_step_env(model: VesselModel, eta: Any, nu: Any, t: float, h: float, tau:
 
 
 def _check_step(h: Any, substeps: Any) -> None:
+    if type(h) is float and 0.0 < h < math.inf and type(substeps) is int and substeps >= 1:
+        return                                 # the simulator's case, once per sample
     if isinstance(h, bool) or not isinstance(h, (int, float, np.floating)) \
             or not math.isfinite(h) or h <= 0.0:
         raise ValueError(f'step h must be a finite number > 0, got {h!r}')
