@@ -168,7 +168,7 @@ def integrate(accel: Accel, state: State, t0: float, h: float, substeps: int,
     half = 0.5 * hs
     sixth = hs / 6.0
     cos, sin = math.cos, math.sin
-    f_start = wrench(t0)
+    w1, w2, w3 = wrench(t0)
     for i in range(substeps):
         ts = t0 + i * hs
         tm = ts + half
@@ -176,7 +176,7 @@ def integrate(accel: Accel, state: State, t0: float, h: float, substeps: int,
         g1, g2, g3 = wrench(tm)
         # stage 1 at (ts, state)
         c, s = cos(psi), sin(psi)
-        ku1, kv1, kr1 = accel(ts, psi, u, v, r, *f_start)
+        ku1, kv1, kr1 = accel(ts, psi, u, v, r, w1, w2, w3)
         kx1, ky1, kp1 = c * u - s * v, s * u + c * v, r
         # stage 2 at the midpoint from stage 1
         p2, u2, v2, r2 = psi + half * kp1, u + half * ku1, v + half * kv1, r + half * kr1
@@ -189,10 +189,10 @@ def integrate(accel: Accel, state: State, t0: float, h: float, substeps: int,
         ku3, kv3, kr3 = accel(tm, p3, u3, v3, r3, g1, g2, g3)
         kx3, ky3, kp3 = c * u3 - s * v3, s * u3 + c * v3, r3
         # stage 4 at the end from stage 3
-        f_end = wrench(te)
+        w1, w2, w3 = wrench(te)                 # the end's wrench: the next start's
         p4, u4, v4, r4 = psi + hs * kp3, u + hs * ku3, v + hs * kv3, r + hs * kr3
         c, s = cos(p4), sin(p4)
-        ku4, kv4, kr4 = accel(te, p4, u4, v4, r4, *f_end)
+        ku4, kv4, kr4 = accel(te, p4, u4, v4, r4, w1, w2, w3)
         kx4, ky4, kp4 = c * u4 - s * v4, s * u4 + c * v4, r4
         x += sixth * (kx1 + 2.0 * kx2 + 2.0 * kx3 + kx4)
         y += sixth * (ky1 + 2.0 * ky2 + 2.0 * ky3 + ky4)
@@ -200,7 +200,6 @@ def integrate(accel: Accel, state: State, t0: float, h: float, substeps: int,
         u += sixth * (ku1 + 2.0 * ku2 + 2.0 * ku3 + ku4)
         v += sixth * (kv1 + 2.0 * kv2 + 2.0 * kv3 + kv4)
         r += sixth * (kr1 + 2.0 * kr2 + 2.0 * kr3 + kr4)
-        f_start = f_end
     return x, y, psi, u, v, r
 
 
