@@ -182,3 +182,48 @@ def test_bad_state_shape_rejected() -> None:
     with pytest.raises(ValueError, match='nu'):
         rk4_step(preset('paper_follower'), np.zeros(3), np.zeros(2), 0.0, 0.1, np.zeros(3),
                  None)
+
+
+def _reference_integrate(accel, state, t0: float, h: float, substeps: int, wrench):
+    """RK4 through rhs() at every stage: the form integrate() writes out."""
+    from vessel_formation.dynamics import rhs
+    x, y, psi, u, v, r = state
+    hs = h / substeps
+    half, sixth = 0.5 * hs, hs / 6.0
+    f_start = wrench(t0)
+    for i in range(substeps):
+        ts = t0 + i * hs
+        tm, te = ts + half, t0 + (i + 1) * hs
+        f_mid, f_end = wrench(tm), wrench(te)
+        k1 = rhs(accel, ts, psi, u, v, r, *f_start)
+        k2 = rhs(accel, tm, psi + half * k1[2], u + half * k1[3], v + half * k1[4],
+                 r + half * k1[5], *f_mid)
+        k3 = rhs(accel, tm, psi + half * k2[2], u + half * k2[3], v + half * k2[4],
+                 r + half * k2[5], *f_mid)
+        k4 = rhs(accel, te, psi + hs * k3[2], u + hs * k3[3], v + hs * k3[4],
+                 r + hs * k3[5], *f_end)
+        x, y, psi, u, v, r = (q + sixth * (a + 2.0 * b + 2.0 * c + d)
+                              for q, a, b, c, d in zip((x, y, psi, u, v, r), k1, k2, k3, k4))
+        f_start = f_end
+    return x, y, psi, u, v, r
+
+
+@pytest.mark.parametrize('name', sorted(PRESETS))
+@pytest.mark.parametrize('substeps', (1, 4))
+def test_integrate_equals_rhs_form_bit_for_bit(name: str, substeps: int) -> None:
+    """integrate() is the RK4 of rhs() written out: the same numbers, bit for bit, with a
+    time- and heading-dependent right-hand side (as the sea state's)."""
+    from vessel_formation.dynamics import integrate
+    model = preset(name)
+
+    def accel(t, psi, u, v, r, f1, f2, f3):
+        return model.nu_dot_stage(t, psi, u, v, r, f1 + math.sin(t) * math.cos(psi), f2, f3)
+
+    def wrench(t):
+        return 3.0 + 0.1 * t, -1.0 + 0.01 * t * t, 0.5 * math.cos(t)
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        state = tuple(rng.normal(size=6).tolist())
+        t0 = float(rng.uniform(0.0, 100.0))
+        assert integrate(accel, state, t0, 0.01, substeps, wrench) == \
+            _reference_integrate(accel, state, t0, 0.01, substeps, wrench)
