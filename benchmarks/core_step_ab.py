@@ -1,0 +1,134 @@
+"""The core step cost of two or more commits, side by side (A/B), in thread CPU time.
+
+    python benchmarks/core_step_ab.py REV [REV ...] [--repeat 5] [--duration 10]
+        [--kinds core,calm,sea] [--json]
+
+Each REV (anything ``git archive`` takes; ``WORKTREE`` for the uncommitted tree) is unpacked
+into a temporary directory; every measurement runs in a fresh child process with that code
+first on ``sys.path``, the revisions alternating within each repetition so that a shared
+machine's load falls on all of them alike. Kinds:
+
+* ``core``: ``bench``'s core row (``bench._worker_core`` on the generated N = 3 ring, wedge,
+  100 Hz scenario of the sweep: every engine's step timed);
+* ``calm`` / ``sea``: ``sea_bench``'s pair (``sea_bench.timed_run`` on
+  ``config/sea_state_moderate.yaml`` without / with its ``environment:`` and ``actuators:``),
+  from the revision's own ``config/``; needs a revision that has ``sea_bench``.
+
+Prints the median per role [us per vessel and sample] of each revision and kind, the ratio of
+each revision's total to the first one's, and (with calm and sea) each revision's sea / calm
+ratio. Note: ``time.thread_time`` itself costs about 1 us per call on the project machine, and
+every timed step carries about one call's worth. Not a test: numbers depend on the machine.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: run in the child: print the per-role cost of one kind as JSON
+CHILD = r'''
+import json, sys, tempfile
+from pathlib import Path
+kind, duration, config = sys.argv[1], float(sys.argv[2]), Path(sys.argv[3])
+if kind == 'core':
+    from vessel_formation.cli.bench import _worker_core, sweep_scenarios
+    with tempfile.TemporaryDirectory() as tmp:
+        (_, _, path), = sweep_scenarios([3], topology='ring', shape='wedge',
+                                        duration_s=duration, rate_hz=100.0, seed=1,
+                                        where=Path(tmp))
+        out = _worker_core(path)['core_us_per_vessel_step']
+else:
+    from vessel_formation.cli.sea_bench import timed_run
+    from vessel_formation.scenario import scenario_from_config
+    from vessel_formation.validate import read_yaml_file
+    f = config / 'sea_state_moderate.yaml'
+    cfg = read_yaml_file(f, what='scenario')
+    cfg['scenario']['duration_s'] = duration
+    if kind == 'calm':
+        cfg = {k: v for k, v in cfg.items() if k not in ('environment', 'actuators')}
+    out = timed_run(scenario_from_config(cfg, source=str(f)))
+print(json.dumps(out))
+'''
+
+
+def unpack(rev: str, where: Path) -> Path:
+    """The revision's package and config in ``where``; ``WORKTREE``: this checkout as is."""
+    if rev == 'WORKTREE':
+        return ROOT
+    archive = subprocess.run(['git', '-C', str(ROOT), 'archive', rev, 'vessel_formation',
+                              'config'], check=True, capture_output=True).stdout
+    subprocess.run(['tar', '-x', '-C', str(where)], input=archive, check=True)
+    return where
+
+
+def measure(root: Path, kind: str, duration: float) -> dict[str, float]:
+    env = dict(os.environ, PYTHONPATH=f'{root}{os.pathsep}{os.environ.get("PYTHONPATH", "")}')
+    proc = subprocess.run([sys.executable, '-c', CHILD, kind, str(duration),
+                           str(root / 'config')], env=env, cwd=tempfile.gettempdir(),
+                          capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f'{kind} at {root} failed:\n{proc.stderr[-2000:]}')
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('revs', nargs='+', help='git revisions (WORKTREE: the uncommitted tree)')
+    p.add_argument('--repeat', type=int, default=5)
+    p.add_argument('--duration', type=float, default=10.0, help='simulated time [s]')
+    p.add_argument('--kinds', default='core,calm,sea')
+    p.add_argument('--json', action='store_true')
+    args = p.parse_args()
+    kinds = args.kinds.split(',')
+    if args.repeat < 1 or not set(kinds) <= {'core', 'calm', 'sea'}:
+        p.error('--repeat must be >= 1 and --kinds a list of core, calm, sea')
+    tmp = Path(tempfile.mkdtemp(prefix='core_ab.'))
+    try:
+        roots = {}
+        for i, rev in enumerate(args.revs):
+            (tmp / str(i)).mkdir()
+            roots[rev] = unpack(rev, tmp / str(i))
+        runs: dict[str, dict[str, list[dict[str, float]]]] = {
+            rev: {k: [] for k in kinds} for rev in args.revs}
+        for rep in range(args.repeat):
+            print(f'repetition {rep + 1}/{args.repeat}', file=sys.stderr, flush=True)
+            for kind in kinds:
+                for rev, root in roots.items():
+                    runs[rev][kind].append(measure(root, kind, args.duration))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    med: dict[str, dict[str, dict[str, float]]] = {
+        rev: {k: {role: statistics.median(r[role] for r in rs) for role in rs[0]}
+              for k, rs in per.items()} for rev, per in runs.items()}
+    load = Path('/proc/loadavg').read_text().split()[:3] if Path('/proc/loadavg').exists() \
+        else []
+    result: dict[str, Any] = {'repeat': args.repeat, 'duration_s': args.duration,
+                              'load_average_after': load, 'median_us': med, 'runs': runs}
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    first = args.revs[0]
+    for kind in kinds:
+        for rev in args.revs:
+            m = med[rev][kind]
+            roles = ' '.join(f'{role}={x:.1f}' for role, x in m.items() if role != 'total')
+            print(f'{kind:5s} {rev:>12s}  total {m["total"]:7.1f} us '
+                  f'(x{m["total"] / med[first][kind]["total"]:.2f} of {first})  {roles}')
+    if 'calm' in kinds and 'sea' in kinds:
+        for rev in args.revs:
+            print(f'sea / calm {rev}: {med[rev]["sea"]["total"] / med[rev]["calm"]["total"]:.3f}')
+    print(f'load average after: {" ".join(load)}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
