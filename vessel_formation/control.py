@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -150,6 +151,7 @@ class FormationController:
         self._norm = self.b + sum(self.neighbour_weights.values())
         self._kp, self._ki, self._kd = _f3(gains.kp), _f3(gains.ki), _f3(gains.kd)
         self._tau_max = _f3(gains.tau_max)
+        self._feedforward = gains.feedforward
         # per-step constants of _error: the reference line's terms (recomputed when
         # ``reference`` is replaced), each neighbour's weight and offset
         self._ref: tuple[LineReference, tuple[float, ...]] | None = None
@@ -229,14 +231,13 @@ class FormationController:
         nb = {j: (*_f3(e), *_f3(n)) for j, (e, n) in neighbours.items()}
         est = None if tau_hat is None else _f3(tau_hat)
         isfinite = math.isfinite
-        if not (isfinite(t) and all(map(isfinite, own_eta)) and all(map(isfinite, own_nu))
-                and all(all(map(isfinite, x)) for x in nb.values())
+        if not (isfinite(t) and all(map(isfinite, own_eta + own_nu))
+                and all(map(isfinite, chain.from_iterable(nb.values())))
                 and (est is None or all(map(isfinite, est)))):
             raise ValueError(f'{self.vessel}: non-finite input rejected at t={t!r}')
-        if len(nb) != len(self._nb) or not all(j in nb for j, *_ in self._nb):
+        if not nb.keys() >= self.neighbour_weights.keys():
             missing = set(self.neighbour_weights) - set(neighbours)
-            if missing:
-                raise ValueError(f'{self.vessel}: missing neighbour odometry {sorted(missing)}')
+            raise ValueError(f'{self.vessel}: missing neighbour odometry {sorted(missing)}')
         if st.t is not None:
             if t == st.t:
                 return self.command
@@ -247,7 +248,7 @@ class FormationController:
         kp0, kp1, kp2 = self._kp
         ki0, ki1, ki2 = self._ki
         kd0, kd1, kd2 = self._kd
-        ff = est if self.gains.feedforward else None
+        ff = est if self._feedforward else None
         # the PID's world-frame part without the integral, then J(psi)^T (...) [- tau_hat]
         p0, p1, p2 = -(kp0 * e0), -(kp1 * e1), -(kp2 * e2)
         m0, m1, m2 = self._tau_max
@@ -274,5 +275,5 @@ class FormationController:
                 integral = candidate
         x0, x1, x2 = body_command(*integral)
         tau = (min(max(x0, -m0), m0), min(max(x1, -m1), m1), min(max(x2, -m2), m2))
-        self._state = _PidState(integral=integral, t=float(t), command=tau)
+        st.integral, st.t, st.command = integral, float(t), tau
         return np.array(tau)

@@ -202,6 +202,7 @@ class Engine:
         #: real-time mode: never wait for inputs other than the trigger; hold the latest ones
         self.realtime = realtime
         self.clock = Clock.of(scenario)
+        self._period = self.clock.period_ns          # t_k = k * period [ns] (Clock.stamp)
         self.k = 0                                    # index of the next step to produce
         #: real-time mode: the oldest input a step may still hold (faults.hold_timeout_s)
         self.hold_ns = round(scenario.faults.hold_timeout_s * 1e9)
@@ -333,7 +334,7 @@ class SimEngine(Engine):
     def needed(self, k: int) -> list[tuple[Key, int]]:
         if k == 0:
             return []
-        s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
+        s0, s1 = (k - 1) * self._period, k * self._period
         return [(self._k_ctrl, s0), (self._k_dist, s0), (self._k_dist, s1)]
 
     def _advance(self) -> list[Emission]:
@@ -352,7 +353,7 @@ class SimEngine(Engine):
     def _step(self, k: int) -> list[Emission]:
         out: list[Emission] = []
         if k > 0:
-            s0, s1 = self.clock.stamp(k - 1), self.clock.stamp(k)
+            s0, s1 = (k - 1) * self._period, k * self._period
             dist = self.inboxes[self._k_dist]
             ctrl = self.inboxes[self._k_ctrl]
             if self.realtime:                  # zero-order hold of whatever has arrived
@@ -369,7 +370,7 @@ class SimEngine(Engine):
                 out.append(Emission(self._k_applied, s0, tau))
             t0 = stamp_to_s(s0)
             self.sim.advance(t0, stamp_to_s(s1) - t0, tau, d0, d1)
-        s = self.clock.stamp(k)
+        s = k * self._period
         nu = self.sim.nu if self.noise is None else self.noise(self.sim.nu)   # fresh arrays
         out.append(Emission(self._k_odom, s, (self.sim.eta, nu)))
         if self.at_sea:
@@ -426,7 +427,7 @@ class InjectorEngine(Engine):
     def needed(self, k: int) -> list[tuple[Key, int]]:
         if k <= self.window:
             return []
-        key, stamp = self._k_odom, self.clock.stamp(k - self.window)
+        key, stamp = self._k_odom, (k - self.window) * self._period
         if self.realtime:                      # any odometry that recent will do (gaps)
             newest = self.inboxes[key].latest_stamp(self.clock.stamp(self.clock.n_steps))
             if newest is not None and newest >= stamp:
@@ -437,7 +438,7 @@ class InjectorEngine(Engine):
         return np.asarray(self._disturbance(stamp_to_s(stamp_ns)), dtype=float)
 
     def _step(self, k: int) -> list[Emission]:
-        s = self.clock.stamp(k)
+        s = k * self._period
         return [Emission(self._k_out, s, self.sample(s))]
 
 
@@ -464,21 +465,21 @@ class ObserverEngine(Engine):
         return self._k_out
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
-        need = [(self._k_odom, self.clock.stamp(k))]
+        need = [(self._k_odom, k * self._period)]
         if k > 0 and not self.realtime:
-            need.append((self.wrench_key, self.clock.stamp(k - 1)))
+            need.append((self.wrench_key, (k - 1) * self._period))
         return need
 
     def _step(self, k: int) -> list[Emission]:
-        s = self.clock.stamp(k)
+        s = k * self._period
         _, nu = self.inboxes[self._k_odom].get(s)
         ctrl = self.inboxes[self.wrench_key]
         if k == 0:
             tau = np.zeros(3)
         elif self.realtime:                    # the command in force: zero-order hold
-            tau = self.applied_command(ctrl, self.clock.stamp(k - 1))
+            tau = self.applied_command(ctrl, (k - 1) * self._period)
         else:
-            tau = ctrl.get(self.clock.stamp(k - 1))
+            tau = ctrl.get((k - 1) * self._period)
         return [Emission(self._k_out, s, self.observer.update(stamp_to_s(s), nu, tau))]
 
 
@@ -511,13 +512,13 @@ class ControllerEngine(Engine):
         return self._k_out
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
-        s = self.clock.stamp(k)
+        s = k * self._period
         if self.realtime:
             return [(Key(self.vessel, ODOM), s)]
         return [(key, s) for key in self.inboxes]
 
     def _step(self, k: int) -> list[Emission]:
-        s = self.clock.stamp(k)
+        s = k * self._period
         eta, nu = self.inboxes[self._k_odom].get(s)
         if self.realtime:                      # neighbour data held up to hold_timeout_s
             neighbours = {j: self.inboxes[Key(j, ODOM)].held(s, self.hold_ns)
