@@ -121,6 +121,13 @@ def _f3(value: Any) -> _F3:
     return a, b, c
 
 
+def _f6(eta: Any, nu: Any) -> tuple[float, ...]:
+    """A neighbour's (eta, nu) as six floats (x, y, psi, u, v, r)."""
+    if type(eta) is np.ndarray and type(nu) is np.ndarray and eta.shape == nu.shape == (3,):
+        return (*eta.tolist(), *nu.tolist())
+    return (*_f3(eta), *_f3(nu))
+
+
 @dataclass
 class _PidState:
     """Integrated error [m s, m s, rad s], last stamp [s] and command [N, N, N m], as floats."""
@@ -175,7 +182,7 @@ class FormationController:
               neighbours: Mapping[str, tuple[np.ndarray, np.ndarray]]
               ) -> tuple[np.ndarray, np.ndarray]:
         """Formation error e_i and its rate (world frame), see the module docstring."""
-        nb = {j: (*_f3(e), *_f3(n)) for j, (e, n) in neighbours.items()}
+        nb = {j: _f6(e, n) for j, (e, n) in neighbours.items()}
         e, e_dot = self._error(float(t), _f3(eta), _f3(nu), nb)
         return np.array(e), np.array(e_dot)
 
@@ -228,7 +235,7 @@ class FormationController:
         """
         st = self._state
         own_eta, own_nu = _f3(eta), _f3(nu)
-        nb = {j: (*_f3(e), *_f3(n)) for j, (e, n) in neighbours.items()}
+        nb = {j: _f6(e, n) for j, (e, n) in neighbours.items()}
         est = None if tau_hat is None else _f3(tau_hat)
         isfinite = math.isfinite
         if not (isfinite(t) and all(map(isfinite, own_eta + own_nu))
