@@ -8,7 +8,7 @@ into a temporary directory; every measurement runs in a fresh child process with
 first on ``sys.path``, the revisions alternating within each repetition so that a shared
 machine's load falls on all of them alike. Kinds:
 
-* ``core``: ``bench``'s core row (``bench._worker_core`` on the generated N = 3 ring, wedge,
+* ``core``: ``bench``'s core row (``bench.graph.worker_core`` on the generated N = 3 ring, wedge,
   100 Hz scenario of the sweep: every engine's step timed);
 * ``calm`` / ``sea``: ``sea_bench``'s pair (``sea_bench.timed_run`` on
   ``config/sea_state_moderate.yaml`` without / with its ``environment:`` and ``actuators:``),
@@ -40,7 +40,11 @@ import json, sys, tempfile
 from pathlib import Path
 kind, duration, config = sys.argv[1], float(sys.argv[2]), Path(sys.argv[3])
 if kind == 'core':
-    from vessel_formation.cli.bench import _worker_core, sweep_scenarios
+    try:                                      # bench as a package (since the bench split)
+        from vessel_formation.cli.bench.graph import sweep_scenarios
+        from vessel_formation.cli.bench.graph import worker_core as _worker_core
+    except ImportError:                       # older revisions: one module
+        from vessel_formation.cli.bench import _worker_core, sweep_scenarios
     with tempfile.TemporaryDirectory() as tmp:
         (_, _, path), = sweep_scenarios([3], topology='ring', shape='wedge',
                                         duration_s=duration, rate_hz=100.0, seed=1,

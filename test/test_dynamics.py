@@ -203,7 +203,8 @@ def _reference_integrate(accel, state, t0: float, h: float, substeps: int, wrenc
         k4 = rhs(accel, te, psi + hs * k3[2], u + hs * k3[3], v + hs * k3[4],
                  r + hs * k3[5], *f_end)
         x, y, psi, u, v, r = (q + sixth * (a + 2.0 * b + 2.0 * c + d)
-                              for q, a, b, c, d in zip((x, y, psi, u, v, r), k1, k2, k3, k4))
+                              for q, a, b, c, d in zip((x, y, psi, u, v, r), k1, k2, k3, k4,
+                                                         strict=True))
         f_start = f_end
     return x, y, psi, u, v, r
 

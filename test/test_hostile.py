@@ -28,18 +28,27 @@ import yaml
 from vessel_formation import bag as bagmod
 from vessel_formation.bag import VesselTrack, read_run_bag, repair_bag, scan_mcap, write_run_bag
 from vessel_formation.cli import bag_repair, reestimate, report, simulate
-from vessel_formation.disturbances import (MAX_RANDOM_COMPONENTS, MAX_SINE_TERMS,
-                                           disturbance_from_config)
+from vessel_formation.disturbances import (
+    MAX_RANDOM_COMPONENTS,
+    MAX_SINE_TERMS,
+    disturbance_from_config,
+)
 from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.lockstep import Emission, ObserverEngine
 from vessel_formation.models import model_from_config
-from vessel_formation.nodes import cdr
-from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec
 from vessel_formation.scenario import load_scenario, scenario_from_config
 from vessel_formation.simulation import run_scenario
-from vessel_formation.validate import (MAX_YAML_BYTES, MAX_YAML_DEPTH, as_float, as_vector,
-                                       load_yaml_text)
+from vessel_formation.validate import (
+    MAX_YAML_BYTES,
+    MAX_YAML_DEPTH,
+    as_float,
+    as_vector,
+    load_yaml_text,
+)
+from vessel_formation.wire import cdr
+from vessel_formation.wire.cdr import OdometryCodec, WrenchCodec
+from vessel_formation.wire.names import ROLE_TYPES, ROLES
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper_formation.yaml'
@@ -90,7 +99,6 @@ def one_line(text: str) -> str:
 # rclpy is a pinned dependency: without it this module fails to import (loudly), rather than
 # skipping the ROS-free sections below with the node tests
 import rclpy  # noqa: E402
-
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -1066,8 +1074,8 @@ def foreign_bag(path: Path, *, odom_x: float = 0.0, estimate: float = 1.0) -> Pa
     """A one-vessel bag with odometry x at step 20 and the estimate at step 30 as given
     (the project's writer refuses non-finite arrays; a foreign recorder does not)."""
     with bagmod.BagStreamWriter(path) as w:
-        for role in bagmod.ROLES:
-            w.add_topic(f'/v/{role}', bagmod.ROLE_TYPES[role])
+        for role in ROLES:
+            w.add_topic(f'/v/{role}', ROLE_TYPES[role])
         odom, wrench = OdometryCodec('map', 'v/base_link'), WrenchCodec('v/base_link')
         for k in range(50):
             s = k * PERIOD

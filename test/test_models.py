@@ -10,8 +10,13 @@ import pytest
 import yaml
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.models import (PRESETS, VesselModel, model_from_config, model_to_config,
-                                     preset)
+from vessel_formation.models import (
+    PRESETS,
+    VesselModel,
+    model_from_config,
+    model_to_config,
+    preset,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE_MODEL = ROOT / 'config' / 'models' / 'example_model.yaml'
@@ -161,7 +166,7 @@ def test_compiled_kernels_equal_the_loop_form(name: str) -> None:
         got = (m.n_floats(u, v, r), m.nu_dot_floats(u, v, r, f1, f2, f3),
                m.nu_dot_stage(1.0, 0.5, u, v, r, f1, f2, f3))
         want = (n_ref, acc_ref, acc_ref)
-        for g, w_ in zip(got, want):     # float ==: same bits, or zeros of either sign
+        for g, w_ in zip(got, want, strict=True):   # float ==: same bits, or zeros either sign
             assert g == w_, (name, x.tolist())
 
 

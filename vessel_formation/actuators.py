@@ -187,7 +187,7 @@ class Allocator:
         rows = self._prow.get(free)
         if rows is None:
             idx = [i for i, x in enumerate(free) if x]
-            rows = list(zip(idx, (tuple(r) for r in self._p(free).tolist())))
+            rows = list(zip(idx, (tuple(r) for r in self._p(free).tolist()), strict=True))
             self._prow[free] = rows
         return rows
 
@@ -202,7 +202,7 @@ class Allocator:
         full = [0.0] * self.r
         for i, (a, b, c) in self._rows(self._all):      # the plain pseudo-inverse first
             full[i] = a * t1 + b * t2 + c * t3
-        for x, lo, hi in zip(full, lower, upper):
+        for x, lo, hi in zip(full, lower, upper, strict=True):
             if not lo <= x <= hi:
                 break
         else:
@@ -233,14 +233,14 @@ class Allocator:
         want = [sum(map(mul, row, full)) for row in self._brows]
         got = [sum(map(mul, row, f)) for row in self._brows]
         tol = 1e-9 * (1.0 + max(abs(w) for w in want))
-        if any(g * w < -tol for g, w in zip(got, want)):
+        if any(g * w < -tol for g, w in zip(got, want, strict=True)):
             scale = 1.0                                  # the pseudo-inverse, scaled in
-            for x, lo, hi in zip(full, lower, upper):
+            for x, lo, hi in zip(full, lower, upper, strict=True):
                 if x > hi:
                     scale = min(scale, hi / x)
                 elif x < lo:
                     scale = min(scale, lo / x)
-            f = [min(max(scale * x, lo), hi) for x, lo, hi in zip(full, lower, upper)]
+            f = [min(max(scale * x, lo), hi) for x, lo, hi in zip(full, lower, upper, strict=True)]
         return f, True
 
 

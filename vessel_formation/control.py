@@ -7,7 +7,7 @@ Frames and errors (all in the world frame ``map``, x/y [m], heading psi [rad]):
 * formation error, normalised by the vessel's in-degree so the gains mean the same for every
   vessel::
 
-      e_i = ( b_i (eta_i - delta_i - eta_ref) + sum_j a_ij ((eta_i - delta_i) - (eta_j - delta_j)) )
+      e_i = b_i (eta_i - delta_i - eta_ref) + sum_j a_ij ((eta_i - delta_i) - (eta_j - delta_j))
             / (b_i + sum_j a_ij)
 
   with heading differences wrapped to [-pi, pi);

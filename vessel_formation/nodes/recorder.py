@@ -11,6 +11,7 @@ the bag with everything received so far (exit 130 or 3), so the bag is always co
 from __future__ import annotations
 
 import heapq
+import math
 import shutil
 import sys
 import time
@@ -18,25 +19,33 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import yaml
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-import yaml
 from rclpy.node import Node
 from rosbags.typesys import Stores, get_typestore
 
-from vessel_formation.bag import (ODOMETRY, SCENARIO_KEY, SCENARIO_TOPIC, STRING,
-                                  WRENCH_STAMPED, BagStreamWriter, QosPreset)
+from vessel_formation.bag import SCENARIO_KEY, WALL_FIRST_KEY, WALL_LAST_KEY, BagStreamWriter
 from vessel_formation.errors import ConfigError, VesselFormationError
-from vessel_formation.graph import ODOM
-from vessel_formation.lockstep import Key, scenario_engines
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_BAD_PARAMETER, EXIT_OK, EXIT_TIMEOUT,
-                                         StartBarrier,
-                                         StartupError, declare, endpoint_gaps,
-                                         lean_node_kwargs, scenario_digest)
-from vessel_formation.nodes.cdr import stamp_ns
+from vessel_formation.lockstep import scenario_engines
+from vessel_formation.nodes.base import (
+    DATA_QOS,
+    EXIT_BAD_PARAMETER,
+    EXIT_OK,
+    EXIT_TIMEOUT,
+    StartBarrier,
+    StartupError,
+    declare,
+    endpoint_gaps,
+    lean_node_kwargs,
+    scenario_digest,
+)
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
+from vessel_formation.wire.cdr import stamp_ns
+from vessel_formation.wire.names import ODOM, ODOMETRY, SCENARIO_TOPIC, STRING, WRENCH_STAMPED, Key
+from vessel_formation.wire.qos import QosPreset
 
 
 def scenario_keys(scenario: Any) -> list[Key]:
@@ -91,6 +100,10 @@ DRAIN_QUIET_S = 0.3
 DRAIN_MAX_S = 3.0
 
 
+#: default chunk span of a recorded bag [s of log time]
+CHUNK_SPAN_S = 1.0
+
+
 class RecorderNode(Node):
     """Subscribes to every scenario topic and streams the raw messages into one bag."""
 
@@ -127,8 +140,16 @@ class RecorderNode(Node):
         self.expected = scenario.n_steps + 1
         self.final_stamp = scenario.n_steps * scenario.period_ns
         self._odom_at_end: set[str] = set()
+        chunk_span_s = param('chunk_span_s', CHUNK_SPAN_S, 'close and flush a bag chunk at '
+                             'least this often [s of log time]: a killed recorder loses at '
+                             'most about this much of the run (bag_repair restores the rest)')
+        if isinstance(chunk_span_s, bool) or not isinstance(chunk_span_s, (int, float)) \
+                or not math.isfinite(chunk_span_s) or chunk_span_s <= 0:
+            raise StartupError(f'parameter chunk_span_s: must be a number of seconds > 0 '
+                               f'(got {chunk_span_s!r})')
         try:
-            self.writer: BagStreamWriter | None = BagStreamWriter(out, force=force)
+            self.writer: BagStreamWriter | None = BagStreamWriter(
+                out, force=force, chunk_span_s=float(chunk_span_s))
         except VesselFormationError as err:
             raise StartupError(f'parameter out: {err}') from err
         self.counts: dict[str, int] = {}
@@ -152,7 +173,7 @@ class RecorderNode(Node):
         self.writer.write(SCENARIO_TOPIC, 0, string_cls(data=text))
         self.writer.set_custom_data(SCENARIO_KEY, text)
         self.bag_path = Path(out)
-        self.subscriptions_data = [s for s in self.subscriptions]
+        self.subscriptions_data = list(self.subscriptions)
         self.barrier = StartBarrier(self, 0, scenario_digest(scenario))
         self.exit_code: int | None = None
         self._t_start = self._now()
@@ -247,10 +268,8 @@ class RecorderNode(Node):
                 for what, n in sorted(self.skipped.items()):
                     self.get_logger().warning(f'not recorded: {n} messages on {what}')
             if self._wall_first_ns is not None:
-                self.writer.set_custom_data('vessel_formation.wall_first_ns',
-                                            str(self._wall_first_ns))
-                self.writer.set_custom_data('vessel_formation.wall_last_ns',
-                                            str(self._wall_last_ns))
+                self.writer.set_custom_data(WALL_FIRST_KEY, str(self._wall_first_ns))
+                self.writer.set_custom_data(WALL_LAST_KEY, str(self._wall_last_ns))
             self.writer.close()
             self.writer = None
             total = sum(self.counts.values())
