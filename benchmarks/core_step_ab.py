@@ -10,6 +10,8 @@ machine's load falls on all of them alike. Kinds:
 
 * ``core``: ``bench``'s core row (``bench.graph.worker_core`` on the generated N = 3 ring, wedge,
   100 Hz scenario of the sweep: every engine's step timed);
+* ``simulate``: the same scenario's whole in-process run (``run_scenario``: the engines and
+  the lock-step bookkeeping between them), process CPU time per vessel and sample;
 * ``calm`` / ``sea``: ``sea_bench``'s pair (``sea_bench.timed_run`` on
   ``config/sea_state_moderate.yaml`` without / with its ``environment:`` and ``actuators:``),
   from the revision's own ``config/``; needs a revision that has ``sea_bench``.
@@ -39,7 +41,7 @@ CHILD = r'''
 import json, sys, tempfile
 from pathlib import Path
 kind, duration, config = sys.argv[1], float(sys.argv[2]), Path(sys.argv[3])
-if kind == 'core':
+if kind in ('core', 'simulate'):
     try:                                      # bench as a package (since the bench split)
         from vessel_formation.cli.bench.graph import sweep_scenarios
         from vessel_formation.cli.bench.graph import worker_core as _worker_core
@@ -49,7 +51,17 @@ if kind == 'core':
         (_, _, path), = sweep_scenarios([3], topology='ring', shape='wedge',
                                         duration_s=duration, rate_hz=100.0, seed=1,
                                         where=Path(tmp))
-        out = _worker_core(path)['core_us_per_vessel_step']
+        if kind == 'core':
+            out = _worker_core(path)['core_us_per_vessel_step']
+        else:                                 # the whole in-process run, no step timers
+            import time
+            from vessel_formation.scenario import load_scenario
+            from vessel_formation.simulation import run_scenario
+            scenario = load_scenario(path)
+            t0 = time.process_time()
+            run_scenario(scenario)
+            cpu = time.process_time() - t0
+            out = {'total': 1e6 * cpu / ((scenario.n_steps + 1) * len(scenario.vessels))}
 else:
     from vessel_formation.cli.sea_bench import timed_run
     from vessel_formation.scenario import scenario_from_config
@@ -93,8 +105,8 @@ def main() -> int:
     p.add_argument('--json', action='store_true')
     args = p.parse_args()
     kinds = args.kinds.split(',')
-    if args.repeat < 1 or not set(kinds) <= {'core', 'calm', 'sea'}:
-        p.error('--repeat must be >= 1 and --kinds a list of core, calm, sea')
+    if args.repeat < 1 or not set(kinds) <= {'core', 'simulate', 'calm', 'sea'}:
+        p.error('--repeat must be >= 1 and --kinds a list of core, simulate, calm, sea')
     tmp = Path(tempfile.mkdtemp(prefix='core_ab.'))
     try:
         roots = {}

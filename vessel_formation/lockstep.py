@@ -87,8 +87,8 @@ class Emission(NamedTuple):
 
 
 def _finite(value: Any) -> bool:
-    if isinstance(value, tuple):
-        return all(_finite(v) for v in value)
+    if isinstance(value, tuple):                          # odometry: (eta, nu)
+        return all(map(_finite, value))
     if type(value) is np.ndarray and value.ndim == 1 and value.dtype.kind == 'f':
         return all(map(math.isfinite, value.tolist()))    # a wrench or a pose: 3 floats
     return bool(np.all(np.isfinite(value)))
@@ -269,12 +269,21 @@ class Engine:
             return []
         return [(key, s) for key, s in self.needed(self.k) if not self.inboxes[key].has(s)]
 
+    def _ready(self) -> bool:
+        """True when every input of step k has arrived (k not past the end)."""
+        inboxes = self.inboxes
+        for key, s in self.needed(self.k):
+            if s not in inboxes[key]._items:
+                return False
+        return True
+
     def _advance(self) -> list[Emission]:
         out: list[Emission] = []
-        while not self.done and not self.missing():
+        last = self.clock.n_steps
+        while self.k <= last and self._ready():
             out.extend(self._step(self.k))
             self.k += 1
-            if not self.done:                 # forget what no later step can need
+            if self.k <= last:                # forget what no later step can need
                 upcoming = self.needed(self.k)
                 if upcoming:
                     oldest = min(stamp for _, stamp in upcoming)
