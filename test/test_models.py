@@ -125,7 +125,7 @@ def test_n_equals_C_plus_D(name: str) -> None:
 
 def _reference_n_nu_dot(m: VesselModel, u: float, v: float, r: float, f: tuple[float, ...]
                         ) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """The loop form the compiled kernels replaced (models._compile_kernels), term by term."""
+    """The loop form the float kernels replaced (models._make_kernels), term by term."""
     M, q = m.M.ravel().tolist(), m.M_inv.ravel().tolist()
     a = M[3] * u + M[4] * v + M[5] * r
     b = M[0] * u + M[1] * v + M[2] * r
@@ -150,7 +150,7 @@ FULL_MODEL = VesselModel(                  # every damping term and coupling non
 
 
 @pytest.mark.parametrize('name', sorted(PRESETS) + ['full'])
-def test_compiled_kernels_equal_the_loop_form(name: str) -> None:
+def test_float_kernels_equal_the_loop_form(name: str) -> None:
     """The straight-line kernels reproduce the term-by-term form exactly: bit for bit, and
     where a result is zero, as a number (they leave out products with zero entries of M and
     M^-1, which can change only the sign of a zero sum)."""
@@ -170,7 +170,7 @@ def test_compiled_kernels_equal_the_loop_form(name: str) -> None:
             assert g == w_, (name, x.tolist())
 
 
-def test_compiled_kernels_survive_pickle_and_deepcopy() -> None:
+def test_float_kernels_survive_pickle_and_deepcopy() -> None:
     import copy
     import pickle
     m = FULL_MODEL

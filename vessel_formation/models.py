@@ -80,8 +80,8 @@ class VesselModel:
         ``thrusters:``), used only when a scenario has an environment or actuators.
 
     n_floats, nu_dot_floats, nu_dot_stage:
-        The model's terms on plain floats, as functions compiled for its coefficients
-        (see :func:`_compile_kernels`): the simulator's and observers' hot path.
+        The model's terms on plain floats, as closures made for its coefficients
+        (see :func:`_make_kernels`): the simulator's and observers' hot path.
 
     All arrays are stored as read-only float64 copies. ``M_inv`` is cached. Equality
     compares the name and every array exactly (the dynamics, not hull or thrusters).
@@ -161,12 +161,12 @@ class VesselModel:
         self._set_kernels()
 
     def _set_kernels(self) -> None:
-        """The three float kernels, compiled for this model (plain functions, no bound-method
+        """The three float kernels made for this model (plain functions, no bound-method
         call: they run 16 times per vessel and sample)."""
-        for key, kernel in zip(_KERNELS, _compile_kernels(self), strict=True):
+        for key, kernel in zip(_KERNELS, _make_kernels(self), strict=True):
             object.__setattr__(self, key, kernel)
 
-    # the compiled kernels are not picklable: rebuild them (deepcopy, process pools)
+    # the kernels (closures) are not picklable: rebuild them (deepcopy, process pools)
     def __getstate__(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if k not in _KERNELS}
 
@@ -228,11 +228,11 @@ class VesselModel:
         return 0.5 * float(nu @ self.M @ nu)
 
 
-#: the attributes holding the compiled kernels, in the order _compile_kernels returns them
+#: the attributes holding the float kernels, in the order _make_kernels returns them
 _KERNELS = ('n_floats', 'nu_dot_floats', 'nu_dot_stage')
 
 
-def _compile_kernels(model: VesselModel) -> tuple[Callable[..., tuple[float, float, float]], ...]:
+def _make_kernels(model: VesselModel) -> tuple[Callable[..., tuple[float, float, float]], ...]:
     """``n(nu)``, ``M^-1 (f - n(nu))`` and the RK4 stage form of the latter as closures over
     plain floats. They run 16 times per vessel and sample (4 RK4 stages x 4 sub-steps), where
     a loop over the damping terms and nested calls cost more than the arithmetic.
@@ -245,7 +245,8 @@ def _compile_kernels(model: VesselModel) -> tuple[Callable[..., tuple[float, flo
         nu_dot = M^-1 (f - n), rows summed left to right
 
     For the damping patterns of the presets, n is written out (:func:`_n_kernel`), leaving
-    out the products with zero entries of M in a and b. That gives the same numbers: adding
+    out the products with zero entries of M in a and b (and of M^-1, where the followers'
+    stage is written out whole). That gives the same numbers: adding
     a zero changes a sum only where the sum is itself zero, and then at most the sign of that
     zero (test_models checks it). Other models take the loop. No code is generated (the core
     never uses exec or eval).
@@ -278,7 +279,7 @@ _PATTERN_CYBERSHIP = ((0, 0, 0), (1, 0, 1), (1, 0, 2), (2, 0, 1), (2, 0, 2), (0,
 def _n_kernel(model: VesselModel) -> tuple[Callable[[float, float, float],
                                                    tuple[float, float, float]],
                                           Callable[..., tuple[float, float, float]] | None]:
-    """``(u, v, r) -> C(nu) nu + D(nu) nu`` for :func:`_compile_kernels`, and for the
+    """``(u, v, r) -> C(nu) nu + D(nu) nu`` for :func:`_make_kernels`, and for the
     diagonal pattern the whole stage acceleration with n written out in it (None else)."""
     m = model._m
     pattern = tuple((i, k, j) for i, k, j, _ in model._dterms)
