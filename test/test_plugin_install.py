@@ -194,7 +194,8 @@ def test_a_failing_plugin_stops_its_node_and_the_bag_stays_readable(
                            str(out), '--timeout', '3', '--process-per', process_per], env=env,
                           capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
     assert proc.returncode != 0
-    assert "observer stopped" in proc.stderr and "'faulty_raise'" in proc.stderr, proc.stderr[-3000:]
+    assert "observer stopped" in proc.stderr and "'faulty_raise'" in proc.stderr, \
+        proc.stderr[-3000:]
     assert 'Traceback' not in proc.stderr           # a message, not a crash
     assert 'failed (exit 2)' in proc.stderr, proc.stderr[-2000:]
     assert 'vf-faulty' in proc.stderr
