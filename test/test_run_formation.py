@@ -239,16 +239,26 @@ def test_sigkilled_recorder_leaves_a_bag_that_bag_repair_restores(tmp_path: Path
     mcap_file = next(partial[0].rglob('*.mcap'))
     complete = len(scan_mcap(mcap_file).messages)   # every message written in full
     # the recorder closes (and flushes) a chunk before a message a second of log time past the
-    # chunk's first (chunk_span_s): chunks hold about one second each, so a kill loses about
-    # the last second. (A chunk's log times can span more when one topic trails the others and
-    # catches up inside it: the recorder may lag a stream by up to the history depth.)
-    from vessel_formation.bag.mcap import CHUNK_HEAD, OP_CHUNK, iter_records
+    # newest when the chunk began (chunk_span_s), so a kill loses about the last second: there
+    # is a chunk per second of the run (by size alone, one per MiB: a few for these seconds),
+    # and within a chunk each topic covers about a second or less (the message indexes)
+    from vessel_formation.bag.mcap import OP_CHUNK, OP_MESSAGE_INDEX, iter_records
     from vessel_formation.nodes.recorder import CHUNK_SPAN_S
     data = mcap_file.read_bytes()
-    spans = [CHUNK_HEAD.unpack_from(data, r.body)[1] - CHUNK_HEAD.unpack_from(data, r.body)[0]
-             for r in iter_records(data, 8, len(data)) if r.op == OP_CHUNK and r.end <= len(data)]
-    assert len(spans) >= 3, spans
-    assert 0.9 * CHUNK_SPAN_S * 1e9 <= float(np.median(spans)) <= 1.1 * CHUNK_SPAN_S * 1e9, spans
+    spans, chunks, newest = [], 0, 0
+    for r in iter_records(data, 8, len(data)):
+        if r.end > len(data):
+            break
+        if r.op == OP_CHUNK:
+            chunks += 1
+        elif r.op == OP_MESSAGE_INDEX:
+            times = np.frombuffer(data, '<u8', count=(r.end - r.body - 6) // 8,
+                                  offset=r.body + 6)[::2]
+            spans.append(int(times.max() - times.min()))
+            newest = max(newest, int(times.max()))
+    assert chunks >= 0.8 * newest / (CHUNK_SPAN_S * 1e9) and chunks >= 3, (chunks, newest)
+    assert float(np.median(spans)) <= 1.1 * CHUNK_SPAN_S * 1e9, \
+        sorted(spans)[::max(1, len(spans) // 20)]
     repaired = repair_bag(partial[0])
     assert repaired.out == out                      # the bag the recorder meant to write
     run = read_run_bag(out)
