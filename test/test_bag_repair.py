@@ -288,7 +288,7 @@ def test_scan_reports_where_it_stopped(paper_bag: Path, tmp_path: Path) -> None:
     assert custom['vessel_formation.bag_layout'] == '1'
 
 
-# ------------------------------------------------------------------ bag.py extensions
+# ------------------------------------------------------------------ bag package extensions
 
 def test_every_channel_carries_its_type_hash(paper_bag: Path, tmp_path: Path) -> None:
     repaired = repair_bag(paper_bag, tmp_path / 'r').out

@@ -459,7 +459,7 @@ class EngineNode(Node):
         return time.monotonic()
 
     def _encoder(self, key: Key) -> tuple[Callable[[Emission], bytes], type]:
-        """Serialize an emission straight to CDR bytes (see :mod:`nodes.cdr`)."""
+        """Serialize an emission straight to CDR bytes (see :mod:`vessel_formation.wire.cdr`)."""
         if key.role == ODOM:
             odom = OdometryCodec(WORLD_FRAME, base_frame(key.vessel))
 
@@ -712,8 +712,8 @@ def decode_odometry(data: bytes, frame_id: str | None = None,
     """(stamp, (eta, nu), first non-finite field) of serialized odometry; eta as consumers see
     it (psi through the quaternion; the general yaw formula for non-planar orientations).
 
-    Raises ``ValueError`` for a malformed payload and :class:`~nodes.cdr.Rejected` for finite
-    values beyond the plausibility limits of :mod:`nodes.cdr` (a non-unit quaternion, |u| >
+    Raises ``ValueError`` for a malformed payload and :class:`~wire.cdr.Rejected` for finite
+    values beyond the plausibility limits of :mod:`wire.cdr` (a non-unit quaternion, |u| >
     1e3 m/s, ...) or, when given, frame ids other than ``frame_id``/``child_frame_id``."""
     stamp, p, t = OdometryCodec.decode(data)
     x, y, _, qx, qy, qz, qw = p
@@ -738,7 +738,7 @@ def decode_odometry(data: bytes, frame_id: str | None = None,
 
 def decode_wrench(data: bytes, frame_id: str | None = None) -> tuple[int, Any, str | None]:
     """(stamp, [fx, fy, tz], first non-finite field) of a serialized WrenchStamped; raises
-    ``ValueError`` if malformed, :class:`~nodes.cdr.Rejected` beyond ``cdr.MAX_WRENCH`` or
+    ``ValueError`` if malformed, :class:`~wire.cdr.Rejected` beyond ``cdr.MAX_WRENCH`` or
     (when given) in another frame than ``frame_id``."""
     stamp, force, torque = WrenchCodec.decode(data)
     values = (force[0], force[1], torque[2])
