@@ -67,17 +67,20 @@ def initial_window(t: np.ndarray) -> float:
     return float(t[0]) + min(1.0, 0.1 * span) if span > 0 else float(t[0]) if t.size else 0.0
 
 
-def _new_figure(nrows: int, ncols: int, **kw: Any) -> tuple[Any, Any]:
+def new_figure(nrows: int, ncols: int, **kw: Any) -> tuple[Any, Any]:
+    """A figure of the project's size (1400 x 900 px) with an nrows x ncols grid of axes."""
     fig, axs = plt.subplots(nrows, ncols, figsize=FIG_SIZE_IN, dpi=FIG_DPI, squeeze=False, **kw)
     return fig, axs
 
 
-def _save(fig: Any, path: Path) -> None:
+def save_figure(fig: Any, path: Path) -> None:
+    """Write ``fig`` to ``path`` at the project's size and close it."""
     fig.savefig(path, dpi=FIG_DPI)      # no bbox 'tight': keeps the size exactly 1400 x 900
     plt.close(fig)
 
 
-def _seconds(stamps_ns: np.ndarray) -> np.ndarray:
+def seconds(stamps_ns: np.ndarray) -> np.ndarray:
+    """Stamps [ns] as seconds."""
     return np.asarray(stamps_ns, dtype=np.int64) / 1e9
 
 
@@ -102,7 +105,7 @@ def _compared(track: VesselTrack) -> tuple[np.ndarray, np.ndarray, np.ndarray] |
                                         track.stamps('disturbance_true'), return_indices=True)
     if not common.size:
         return None
-    return _seconds(common), track.tau_hat[i_hat], track.tau_d[i_d]
+    return seconds(common), track.tau_hat[i_hat], track.tau_d[i_d]
 
 
 def _zoom_y(ax: Any, *series: np.ndarray, pad: float = 0.08) -> None:
@@ -121,13 +124,13 @@ def plot_disturbance(path: Path, vessel: str, track: VesselTrack, *, observer: s
     """The 3 x 3 actual-vs-estimate figure of one vessel (False if it has no estimate)."""
     if track.tau_hat is None:
         return False
-    t_hat = _seconds(track.stamps('disturbance_estimate'))
+    t_hat = seconds(track.stamps('disturbance_estimate'))
     has_truth = track.tau_d is not None
-    t_d = _seconds(track.stamps('disturbance_true')) if has_truth else None
+    t_d = seconds(track.stamps('disturbance_true')) if has_truth else None
     comp = _compared(track)
     t_ref = t_d if t_d is not None else t_hat
     t_init = initial_window(t_ref)
-    fig, axs = _new_figure(3, 3)
+    fig, axs = new_figure(3, 3)
     for row, (axis, unit) in enumerate(AXES):
         # whole run and initial response: actual values
         for col, (lo, hi, label) in enumerate(
@@ -176,7 +179,7 @@ def plot_disturbance(path: Path, vessel: str, track: VesselTrack, *, observer: s
             else 'estimated disturbance (no truth in the bag)')
     fig.suptitle(f'{vessel} ({_observer_label(observer)}): {what}', fontsize=13)
     fig.tight_layout(rect=(0, 0, 1, 0.96))
-    _save(fig, path)
+    save_figure(fig, path)
     return True
 
 
@@ -192,7 +195,7 @@ def plot_error(path: Path, vessel: str, track: VesselTrack, *, observer: str | N
     init = t <= t_init
     mask, what = _steady_mask(t, ss_start)
     floor = 1e-12      # |e| = 0 cannot be drawn on a log axis
-    fig, axs = _new_figure(3, 3)
+    fig, axs = new_figure(3, 3)
     for row, (axis, unit) in enumerate(AXES):
         ax = axs[row, 0]
         ax.semilogy(t, np.maximum(np.abs(e[:, row]), floor), color='tab:red', lw=1.0,
@@ -228,7 +231,7 @@ def plot_error(path: Path, vessel: str, track: VesselTrack, *, observer: str | N
     fig.suptitle(f'{vessel} ({_observer_label(observer)}): estimation error '
                  f'e = estimate − actual', fontsize=13)
     fig.tight_layout(rect=(0, 0, 1, 0.96))
-    _save(fig, path)
+    save_figure(fig, path)
     return True
 
 
@@ -248,13 +251,13 @@ def _formation_setup(run: RunBag) -> tuple[str | None, dict[str, np.ndarray]]:
 
 def _on_leader_time(run: RunBag, leader: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Leader stamps [s] and every vessel's x, y, psi on them (interpolated if needed)."""
-    t = _seconds(run.tracks[leader].stamp_ns)
+    t = seconds(run.tracks[leader].stamp_ns)
     eta = {}
     for v, tr in run.tracks.items():
         if np.array_equal(tr.stamp_ns, run.tracks[leader].stamp_ns):
             eta[v] = tr.eta
         else:
-            tv = _seconds(tr.stamp_ns)
+            tv = seconds(tr.stamp_ns)
             eta[v] = np.column_stack([np.interp(t, tv, tr.eta[:, k]) for k in range(3)])
     return t, eta
 
@@ -265,7 +268,7 @@ def plot_formation(path: Path, run: RunBag, *, ss_start: float) -> str:
     tracks = {v: tr for v, tr in run.tracks.items() if tr.eta is not None}
     leader, offsets = _formation_setup(run)
     has_formation = leader is not None and leader in tracks and len(tracks) > 1
-    fig, axs = _new_figure(1, 2, gridspec_kw={'width_ratios': [1.0, 1.15]})
+    fig, axs = new_figure(1, 2, gridspec_kw={'width_ratios': [1.0, 1.15]})
     ax = axs[0, 0]
     colours = {v: _VESSEL_COLOURS[i % len(_VESSEL_COLOURS)] for i, v in enumerate(tracks)}
     for v, tr in tracks.items():
@@ -324,7 +327,7 @@ def plot_formation(path: Path, run: RunBag, *, ss_start: float) -> str:
     ax.grid(True, alpha=0.3)
     fig.suptitle('Formation: paths and formation-keeping error', fontsize=13)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
-    _save(fig, path)
+    save_figure(fig, path)
     return note
 
 

@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from vessel_formation.analysis import effective_disturbance
 from vessel_formation.bag import RunBag
 from vessel_formation.metrics import formation_errors
-from vessel_formation.plots import _new_figure, _save, _seconds, plt  # noqa: F401 (Agg)
+from vessel_formation.plots import new_figure, plt, save_figure, seconds  # noqa: F401 (Agg)
 
 OBSERVER_COLOURS = {'tsmo': 'tab:red', 'nonlinear': 'tab:blue', 'ftdo': 'tab:green',
                     'ecdo': 'tab:purple', 'tsmo_sign': 'tab:orange'}
@@ -45,7 +46,7 @@ def plot_feedforward(path: Path, result: Mapping[str, Any],
     formation error over time of that pair."""
     rows = result['rows']
     obs = _observers(rows)
-    fig, axs = _new_figure(1, 3)
+    fig, axs = new_figure(1, 3)
     x = np.arange(len(obs))
     for ax, key, title in ((axs[0, 0], 'formation_rms_ss_m_worst',
                             'followers: formation error, RMS over steady state (worst)'),
@@ -80,7 +81,7 @@ def plot_feedforward(path: Path, result: Mapping[str, Any],
     ax.grid(True, which='both', alpha=0.3)
     fig.suptitle('Disturbance-compensated formation control: estimate fed forward vs not')
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_sample_rate(path: Path, result: Mapping[str, Any]) -> None:
@@ -88,7 +89,7 @@ def plot_sample_rate(path: Path, result: Mapping[str, Any]) -> None:
     rows = result['rows']
     obs = _observers(rows)
     vessels = list(rows[0]['vessels'])
-    fig, axs = _new_figure(1, 2)
+    fig, axs = new_figure(1, 2)
     never_pts: list[tuple[float, str, str]] = []
     finite_ts: list[float] = []
     for j, m in enumerate(obs):
@@ -132,14 +133,14 @@ def plot_sample_rate(path: Path, result: Mapping[str, Any]) -> None:
     fig.suptitle('Observers vs sample rate (paper scenario, no feed-forward; thick to thin: '
                  'coinciding lines stay visible)')
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_noise(path: Path, result: Mapping[str, Any]) -> None:
     """rms_ss(e)/rms_ss(tau_d) (worst vessel) vs noise, default and searched gains."""
     rows = result['rows']
     obs = _observers(rows)
-    fig, axs = _new_figure(1, 2)
+    fig, axs = new_figure(1, 2)
     ax = axs[0, 0]
     floor = min(r['sigma'] for r in rows if r['sigma'] > 0) / 10.0
     for j, m in enumerate(obs):
@@ -186,13 +187,13 @@ def plot_noise(path: Path, result: Mapping[str, Any]) -> None:
     ax.legend(fontsize=8, loc='upper left')
     fig.suptitle('Velocity noise: estimation accuracy relative to the disturbance')
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_bound(path: Path, result: Mapping[str, Any]) -> None:
     """Per sweep: the bound (23) and the measured settling times, log scale."""
     sweeps = result['sweeps']
-    fig, axs = _new_figure(1, len(sweeps))
+    fig, axs = new_figure(1, len(sweeps))
     for ax, (name, rows) in zip(axs[0], sweeps.items(), strict=True):
         if name == 'p/q':
             x = np.array([r['alpha'] for r in rows])
@@ -221,7 +222,7 @@ def plot_bound(path: Path, result: Mapping[str, Any]) -> None:
     fig.suptitle(f"Theorem 2 settling bound vs measured, {result['vessel']} "
                  f"(M of the leader), Π(0) = {result['Pi0']}")
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_sea_overview(path: Path, run: RunBag, scenario: Any, vessel: str,
@@ -231,22 +232,20 @@ def plot_sea_overview(path: Path, run: RunBag, scenario: Any, vessel: str,
     from vessel_formation.environment import froude_scaled, wave_elevation
 
     track = run.tracks[vessel]
-    t = _seconds(track.stamp_ns)
+    t = seconds(track.stamp_ns)
     env = scenario.environment
     hull = scenario.vessels[vessel].model.hull
     state = env.vessels[vessel]
     if env.froude_scaling:
         state = froude_scaled(state, hull.scale)
-    fig, axs = _new_figure(2, 2)
+    fig, axs = new_figure(2, 2)
     ax = axs[0, 0]
     if state.waves is not None:
         ax.plot(t, wave_elevation(state.waves, env.seed, t, vessel), color='tab:blue', lw=0.8)
     ax.set_xlabel('t [s]')
     ax.set_ylabel('wave elevation [m] (model scale)')
     ax.set_title(f'{vessel}: JONSWAP sea at the vessel', fontsize=10)
-    eff = None
-    if track.tau_applied is not None:
-        eff = track.tau_d + track.tau_applied - track.tau
+    eff = effective_disturbance(track)
     panels = zip((axs[0, 1], axs[1, 0], axs[1, 1]), ('surge', 'sway', 'yaw'), ('N', 'N', 'N m'),
                  strict=True)
     for k, (ax, axis, unit) in enumerate(panels):
@@ -263,7 +262,7 @@ def plot_sea_overview(path: Path, run: RunBag, scenario: Any, vessel: str,
         ax.grid(True, alpha=0.3)
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_sea_state(path: Path, result: Mapping[str, Any]) -> None:
@@ -274,7 +273,7 @@ def plot_sea_state(path: Path, result: Mapping[str, Any]) -> None:
     seas = result['sea_states']
     x = np.arange(len(seas))
     keys = list(dict.fromkeys((r['observer'], r['gain_set']) for r in rows))
-    fig, axs = _new_figure(1, 3)
+    fig, axs = new_figure(1, 3)
     for j, (m, g) in enumerate(keys):
         c = OBSERVER_COLOURS.get(m)
         mk = MARKERS[j % len(MARKERS)]
@@ -315,4 +314,4 @@ def plot_sea_state(path: Path, result: Mapping[str, Any]) -> None:
     fig.suptitle('Observers at sea: calm / moderate / rough, velocity noise σ = 0 (solid) and '
                  '1e-3 (dashed)', fontsize=11)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
