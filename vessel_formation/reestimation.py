@@ -162,9 +162,10 @@ class ReestimationPlan:
     warnings: tuple[str, ...] = ()
 
 
-def model_from_arg(vessel: str, value: str) -> VesselModel:
-    """``--model VESSEL=PRESET|FILE``: a preset name or a model YAML file."""
-    where = f'--model {vessel}'
+def model_from_arg(vessel: str, value: str, *, field: str | None = None) -> VesselModel:
+    """``--model VESSEL=PRESET|FILE``: a preset name or a model YAML file (errors name
+    ``field``, default ``--model VESSEL``)."""
+    where = field or f'--model {vessel}'
     if value in PRESETS:
         return model_from_config(value, field=where)
     if not Path(value).expanduser().is_file():

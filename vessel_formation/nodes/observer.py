@@ -1,6 +1,11 @@
 """``observer``: the vessel's disturbance observer (parameter ``method``: any observer of the
 core). Subscribes ``/<v>/odom`` and ``/<v>/control_wrench``; publishes
-``/<v>/disturbance_estimate``."""
+``/<v>/disturbance_estimate``.
+
+With the parameter ``scenario_file`` it is a node of the project's graph (:class:`ObserverNode`,
+lock-step or real-time); without it, the observer on any vessel's own topics
+(:class:`~vessel_formation.nodes.standalone_observer.StandaloneObserverNode`, parameter
+``model``; docs/observer_on_your_vessel.md)."""
 from __future__ import annotations
 
 import sys
@@ -8,7 +13,8 @@ from typing import Any
 
 from vessel_formation.errors import ConfigError, ObserverFailure
 from vessel_formation.lockstep import ObserverEngine
-from vessel_formation.nodes.base import EngineNode, StartupError, override_gains
+from vessel_formation.nodes.base import (LEAN_NODE_KWARGS, TYPE_DESCRIPTION_PARAM, EngineNode,
+                                         StartupError, override_gains)
 from vessel_formation.nodes.runner import run_node
 from vessel_formation.observers import (gain_info, gains_class, gains_to_config,
                                         observer_names, parse_method, read_gains_file)
@@ -49,9 +55,38 @@ class ObserverNode(EngineNode):
             raise StartupError(f'parameter {err}') from err
 
 
+def scenario_file_given(**kwargs: Any) -> bool:
+    """Whether the node's ``scenario_file`` parameter is set (command line, params file or
+    ``parameter_overrides``): read by a short-lived probe node of the same name, with no
+    endpoints (parameters are bound to a node, so only a node can read them)."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    overrides = [Parameter(TYPE_DESCRIPTION_PARAM, value=False),
+                 *(kwargs.pop('parameter_overrides', None) or [])]
+    probe = Node(ObserverNode.NODE_NAME, **{**kwargs, **LEAN_NODE_KWARGS},
+                 parameter_overrides=overrides)
+    try:
+        value = probe.declare_parameter('scenario_file', '').value
+    except Exception as err:  # noqa: BLE001 -- a wrongly typed value: name the parameter
+        raise StartupError(f'parameter scenario_file: {err}') from err
+    finally:
+        probe.destroy_node()
+    return bool(value)
+
+
+def make_observer_node(**kwargs: Any) -> Any:
+    """The graph's observer with a ``scenario_file``, else the standalone one."""
+    if scenario_file_given(**dict(kwargs)):
+        return ObserverNode(**kwargs)
+    from vessel_formation.nodes.standalone_observer import StandaloneObserverNode
+
+    return StandaloneObserverNode(**kwargs)
+
+
 def main(args: Any = None) -> int:
     try:
-        return run_node(lambda: ObserverNode(), args)
+        return run_node(make_observer_node, args)
     except ObserverFailure as err:          # a plugin raised or returned NaN: stop, say why
         print(f'error: observer stopped: {err}', file=sys.stderr)
         return EXIT_OBSERVER_FAILED

@@ -1,0 +1,180 @@
+"""The observer without a scenario file (issue 14): a model preset, remapped topics, a test
+publisher with irregular stamps, a lost sample, a duplicate and an out-of-order message; the
+live estimates equal the offline computation. Launch-free: private context and domain."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import spin_until, spin_while_progressing
+from ragged import CHILD_FRAME, MODEL, TOPICS, TS, Ragged, make_ragged, odometry_msg, wrench_msg
+
+rclpy = pytest.importorskip('rclpy')
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from vessel_formation.bag import VesselTrack  # noqa: E402
+from vessel_formation.models import preset  # noqa: E402
+from vessel_formation.nodes.base import DATA_QOS, StartupError, decode_wrench  # noqa: E402
+from vessel_formation.nodes.cdr import WrenchCodec  # noqa: E402
+from vessel_formation.nodes.observer import make_observer_node  # noqa: E402
+from vessel_formation.nodes.standalone_observer import StandaloneObserverNode  # noqa: E402
+from vessel_formation.reestimation import reestimate_track  # noqa: E402
+
+REMAP = ['--ros-args', '-r', f'odom:={TOPICS["odom"]}',
+         '-r', f'control_wrench:={TOPICS["control_wrench"]}']
+ESTIMATE = '/boat/disturbance_estimate'
+
+
+def offline(data: Ragged, method: str = 'tsmo', **gains: Any) -> np.ndarray:
+    track = VesselTrack(stamp_ns=data.odom_t, nu=data.nu, tau=data.tau,
+                        role_stamps={'control_wrench': data.cmd_t})
+    return reestimate_track(preset(MODEL), track, method, gains or None)
+
+
+class Rig:
+    """A test publisher on the foreign topics and a collector of estimates and diagnostics."""
+
+    def __init__(self, ctx: Any) -> None:
+        self.node = rclpy.create_node('test_rig', context=ctx)
+        self.odom = self.node.create_publisher(Odometry, TOPICS['odom'], DATA_QOS)
+        self.cmd = self.node.create_publisher(WrenchStamped, TOPICS['control_wrench'], DATA_QOS)
+        self.got: dict[int, np.ndarray] = {}
+        self.frames: set[str] = set()
+        self.repeats = 0
+        self.diags: list[Any] = []
+        self.est_sub = self.node.create_subscription(WrenchStamped, ESTIMATE, self._on_est,
+                                                     DATA_QOS, raw=True)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 10)
+
+    def _on_est(self, data: bytes) -> None:
+        stamp, value, _ = decode_wrench(data)
+        self.repeats += stamp in self.got
+        self.got[stamp] = value
+        self.frames.add(WrenchCodec.frame(data))
+
+    def connected(self) -> bool:
+        return (self.odom.get_subscription_count() >= 1 and self.cmd.get_subscription_count() >= 1
+                and self.est_sub.get_publisher_count() >= 1)
+
+    def send(self, items: list[tuple[str, int]], data: Ragged) -> None:
+        for stream, i in items:
+            if stream == 'odom':
+                msg = odometry_msg(int(data.odom_t[i]), data.eta[i], data.nu[i])
+                self.odom.publish(bytes(TS.serialize_cdr(msg, 'nav_msgs/msg/Odometry')))
+            else:
+                msg = wrench_msg(int(data.cmd_t[i]), data.tau[i])
+                self.cmd.publish(bytes(TS.serialize_cdr(msg, 'geometry_msgs/msg/WrenchStamped')))
+
+
+def arrival_order(data: Ragged) -> list[tuple[str, int]]:
+    items = [(int(t), 'odom', k) for k, t in enumerate(data.odom_t)]
+    items += [(int(t), 'cmd', j) for j, t in enumerate(data.cmd_t)]
+    items.sort(key=lambda i: (i[0], i[1] == 'odom'))
+    return [(s, i) for _, s, i in items]
+
+
+@pytest.fixture
+def executor(ros_context: Any):
+    ex = SingleThreadedExecutor(context=ros_context)
+    made: list[Any] = []
+    yield ex, made
+    ex.shutdown()
+    for node in made:
+        node.destroy_node()
+
+
+def observer(ros_context: Any, made: list, ex: Any, **params: Any) -> StandaloneObserverNode:
+    params = {'model': MODEL, 'flush_after_s': 0.3, 'diagnostics_period_s': 0.2, **params}
+    node = make_observer_node(context=ros_context, namespace='/boat', cli_args=REMAP,
+                              parameter_overrides=[Parameter(k, value=v)
+                                                   for k, v in params.items()])
+    assert isinstance(node, StandaloneObserverNode)
+    made.append(node)
+    ex.add_node(node)
+    return node
+
+
+def test_live_estimates_equal_offline_on_irregular_data(ros_context: Any, executor: Any) -> None:
+    ex, made = executor
+    data = make_ragged(3.0)
+    assert data.lost >= 1                         # a lost sample: a longer step
+    node = observer(ros_context, made, ex, reorder_window_s=0.05)
+    rig = Rig(ros_context)
+    made.append(rig.node)
+    ex.add_node(rig.node)
+    assert spin_until(ex, rig.connected, 20.0)
+    order = arrival_order(data)
+    i = order.index(('odom', 100))                # out of order: 100 after 101 and 102
+    order.insert(order.index(('odom', 102)) + 1, order.pop(i))
+    order.insert(order.index(('odom', 150)) + 1, ('odom', 150))     # a duplicate
+    rig.send(order, data)
+    n = len(data.odom_t) - 1                      # the first odometry precedes any command
+    assert spin_while_progressing(ex, lambda: len(rig.got) >= n, lambda: len(rig.got))
+    assert rig.repeats == 0 and rig.frames == {CHILD_FRAME}
+    stamps = data.odom_t[1:].tolist()
+    assert sorted(rig.got) == stamps
+    est = np.array([rig.got[s] for s in stamps])
+    diff = np.abs(est - offline(data)[1:]).max()
+    assert diff <= 1e-9, diff
+    assert np.abs(est).max() > 1.0
+    # diagnostics: the duplicate, the gap(s), the rates
+    assert spin_until(ex, lambda: any(_values(d).get('estimates published') == str(n)
+                                      for d in rig.diags), 5.0)
+    values = _values(rig.diags[-1])
+    assert values['dropped /boat/nav/odom: duplicate stamp'] == '1'
+    assert int(values['gaps']) >= 1 and values['odom before the first command'] == '1'
+    assert 80 <= float(values['odom rate [Hz]']) <= 125
+    assert 0.008 <= float(values['last step [s]']) <= 0.012 * 3
+    assert node.live.pairing.odom.dropped == {'duplicate stamp': 1}
+
+
+def _values(array: Any) -> dict[str, str]:
+    return {kv.key: kv.value for s in array.status for kv in s.values}
+
+
+def test_parameters_are_declared_with_descriptions(ros_context: Any, executor: Any) -> None:
+    ex, made = executor
+    node = observer(ros_context, made, ex, method='ecdo', k0=3.0)
+    for name in ('model', 'method', 'k0', 'lag_compensation', 'reorder_window_s',
+                 'command_timeout_s', 'input_reliability', 'gains_file'):
+        assert node.describe_parameter(name).description, name
+    assert node.odom_sub.topic_name == TOPICS['odom']
+    assert node.cmd_sub.topic_name == TOPICS['control_wrench']
+    assert node.est_pub.topic_name == ESTIMATE
+    assert node.gains.k0 == 3.0
+
+
+def test_a_plugin_observer_runs_by_name(ros_context: Any, executor: Any,
+                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    import vessel_formation.observers as obs
+    from test_observer_plugins import TOY
+
+    reg = obs.ObserverRegistry.discover()
+    reg.entries['toy'] = obs.RegisteredObserver('toy', 'toys:TOY', 'toy-dist',
+                                                loader=lambda: TOY)
+    monkeypatch.setattr(obs, '_REGISTRY', reg)
+    ex, made = executor
+    node = observer(ros_context, made, ex, method='toy', k=4.0)
+    assert node.method == 'toy' and node.gains.k == 4.0
+    assert node.describe_parameter('k').description.startswith('toy gain')
+
+
+@pytest.mark.parametrize('params, needle', [
+    ({'model': ''}, 'parameter model: required without scenario_file'),
+    ({'model': 'no_such_boat'}, 'parameter model'),
+    ({'method': 'no_such_observer'}, 'parameter method'),
+    ({'ke1': -1.0}, 'ke1'),
+    ({'reorder_window_s': -0.1}, 'parameter reorder_window_s'),
+    ({'input_reliability': 'sometimes'}, 'parameter input_reliability'),
+])
+def test_bad_parameters_fail_at_start_naming_the_parameter(ros_context: Any, params: dict,
+                                                           needle: str) -> None:
+    with pytest.raises(StartupError, match=needle):
+        make_observer_node(context=ros_context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in {'model': MODEL, **params}.items()])

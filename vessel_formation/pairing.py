@@ -1,0 +1,272 @@
+"""Live pairing of irregular odometry with held commands, for an observer on real data (no ROS).
+
+A vessel's odometry comes at its own, irregular stamps; its control wrench at another rate,
+held between messages (a driver may log a command only when it changes). An observer takes,
+at each odometry stamp t_k, the velocity nu_k and the mean of the wrench applied over
+(t_{k-1}, t_k]. :class:`OdomCommandPairing` turns the two live streams into exactly the
+samples the offline path (:func:`vessel_formation.reestimation.reestimate_track`) feeds the
+observer: the same start (the first odometry at or after the first command), the same
+interval means (:func:`vessel_formation.reestimation.mean_wrench`, the one home of that
+arithmetic), gaps as longer intervals.
+
+Out of order and late messages. Every accepted odometry sample raises the high-water mark
+(the newest odometry stamp seen). A sample is released to the observer once the mark is
+``window_ns`` past its stamp, in stamp order; so odometry that arrives out of order by less
+than the window is put back in order, and a command stamped before t_k is used if it arrives
+before odometry stamped t_k + window does. Commands never release anything (two topics have
+no common arrival order in ROS, and a held command may be silent for long). A message that
+arrives after its moment has passed (an odometry stamp at or before the last released one, a
+command stamped before it) is dropped and counted, never used: the observer's state is never
+rewound. :meth:`flush` releases whatever waits (the streams went quiet). With ``window_ns`` 0
+every sample is released on arrival.
+
+:class:`LiveObserver` wraps an observer of the core with a pairing: messages in, stamped
+estimates out, plus the counters a node reports as diagnostics.
+"""
+from __future__ import annotations
+
+import bisect
+import heapq
+import math
+from collections import Counter, deque
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from vessel_formation.lockstep import stamp_to_s
+from vessel_formation.reestimation import mean_wrench
+
+__all__ = ['DUPLICATE', 'GAP_FACTOR', 'NON_FINITE', 'TOO_OLD', 'LiveObserver',
+           'OdomCommandPairing', 'Paired', 'StreamStats']
+
+#: rejection reasons (stable labels: they key the drop counters)
+DUPLICATE = 'duplicate stamp'
+TOO_OLD = 'older than the reorder window'
+NON_FINITE = 'non-finite value'
+#: an interval longer than this many times the median of the recent ones counts as a gap
+GAP_FACTOR = 1.5
+#: intervals the median (gap detection) and the rates are taken over
+HISTORY = 64
+
+ODOM = 'odom'
+COMMAND = 'control_wrench'
+
+
+class Paired(NamedTuple):
+    """One observer sample: nu at ``stamp_ns``, ``tau`` the mean wrench applied over the
+    interval since the previous sample (None for the first one), and the caller's ``tag``."""
+
+    stamp_ns: int
+    nu: np.ndarray
+    tau: np.ndarray | None
+    tag: Any
+
+
+class StreamStats:
+    """Counts and recent stamps of one input stream."""
+
+    def __init__(self) -> None:
+        self.received = 0
+        self.accepted = 0
+        self.dropped: Counter[str] = Counter()
+        self.stamps: deque[int] = deque(maxlen=HISTORY)
+
+    def rate_hz(self) -> float | None:
+        """Mean message rate over the recent stamps [Hz] (None with fewer than two)."""
+        if len(self.stamps) < 2:
+            return None
+        span = max(self.stamps) - min(self.stamps)
+        return (len(self.stamps) - 1) * 1e9 / span if span > 0 else None
+
+
+def _finite(values: Sequence[float]) -> bool:
+    return all(math.isfinite(x) for x in values)
+
+
+class OdomCommandPairing:
+    """Pairs odometry samples with the mean of the held commands (see the module docstring).
+
+    ``window_ns`` >= 0 [ns of stamp time]: how far the newest stamp must be past a sample
+    before it is released (the reorder window).
+    """
+
+    def __init__(self, window_ns: int) -> None:
+        if not (isinstance(window_ns, int) and window_ns >= 0):
+            raise ValueError(f'window_ns must be an integer >= 0, got {window_ns!r}')
+        self.window_ns = window_ns
+        self._pending: list[tuple[int, int, np.ndarray, Any]] = []   # heap: stamp, seq, nu, tag
+        self._pending_stamps: set[int] = set()
+        self._seq = 0
+        self._cmd_stamps: list[int] = []          # increasing; [0] is in force at the last t
+        self._cmd_values: list[tuple[float, float, float]] = []
+        self.high_ns: int | None = None           # newest odometry stamp accepted
+        self.last_ns: int | None = None           # stamp of the last released sample
+        self.odom = StreamStats()
+        self.command = StreamStats()
+        #: odometry released before any command was in force (no estimate: nothing applied
+        #: is known), as the offline path skips them
+        self.before_first_command = 0
+        self.gaps = 0
+        self.last_step_ns: int | None = None
+        self.max_step_ns: int | None = None
+        self._steps: deque[int] = deque(maxlen=HISTORY)
+
+    # ------------------------------------------------------------------ input
+    def add_odom(self, stamp_ns: int, nu: Sequence[float], tag: Any = None
+                 ) -> tuple[list[Paired], str | None]:
+        """Take an odometry sample; returns the samples it released and a rejection reason
+        (None: accepted)."""
+        stats = self.odom
+        stats.received += 1
+        stamp_ns = int(stamp_ns)
+        values = [float(x) for x in nu]
+        if len(values) != 3 or not _finite(values):
+            reason: str | None = NON_FINITE
+        elif self.last_ns is not None and stamp_ns < self.last_ns:
+            reason = TOO_OLD
+        elif stamp_ns == self.last_ns or stamp_ns in self._pending_stamps:
+            reason = DUPLICATE
+        else:
+            reason = None
+        if reason is not None:
+            stats.dropped[reason] += 1
+            return [], reason
+        stats.accepted += 1
+        stats.stamps.append(stamp_ns)
+        heapq.heappush(self._pending, (stamp_ns, self._seq, np.array(values), tag))
+        self._seq += 1
+        self._pending_stamps.add(stamp_ns)
+        return self._raise_mark(stamp_ns), None
+
+    def add_command(self, stamp_ns: int, tau: Sequence[float]
+                    ) -> tuple[list[Paired], str | None]:
+        """Take a command (applied from its stamp until the next one); returns the samples
+        it released (none: only odometry releases) and a rejection reason (None: accepted)."""
+        stats = self.command
+        stats.received += 1
+        stamp_ns = int(stamp_ns)
+        values = tuple(float(x) for x in tau)
+        i = bisect.bisect_left(self._cmd_stamps, stamp_ns)
+        if len(values) != 3 or not _finite(values):
+            reason: str | None = NON_FINITE
+        elif self.last_ns is not None and stamp_ns < self.last_ns:
+            reason = TOO_OLD          # it would change an interval already estimated
+        elif i < len(self._cmd_stamps) and self._cmd_stamps[i] == stamp_ns:
+            reason = DUPLICATE
+        else:
+            reason = None
+        if reason is not None:
+            stats.dropped[reason] += 1
+            return [], reason
+        stats.accepted += 1
+        stats.stamps.append(stamp_ns)
+        a, b, c = values
+        self._cmd_stamps.insert(i, stamp_ns)
+        self._cmd_values.insert(i, (a, b, c))
+        return [], None
+
+    def flush(self) -> list[Paired]:
+        """Release every waiting sample (the inputs went quiet)."""
+        return self._release(None)
+
+    @property
+    def pending(self) -> int:
+        """Odometry samples waiting for the reorder window."""
+        return len(self._pending)
+
+    @property
+    def has_command(self) -> bool:
+        return bool(self._cmd_stamps)
+
+    # ------------------------------------------------------------------ release
+    def _raise_mark(self, stamp_ns: int) -> list[Paired]:
+        if self.high_ns is None or stamp_ns > self.high_ns:
+            self.high_ns = stamp_ns
+        assert self.high_ns is not None
+        return self._release(self.high_ns - self.window_ns)
+
+    def _release(self, limit_ns: int | None) -> list[Paired]:
+        out: list[Paired] = []
+        pending = self._pending
+        while pending and (limit_ns is None or pending[0][0] <= limit_ns):
+            stamp, _, nu, tag = heapq.heappop(pending)
+            self._pending_stamps.discard(stamp)
+            sample = self._pair(stamp, nu, tag)
+            if sample is not None:
+                out.append(sample)
+        return out
+
+    def _pair(self, stamp: int, nu: np.ndarray, tag: Any) -> Paired | None:
+        cs = self._cmd_stamps
+        if self.last_ns is None:
+            if not cs or cs[0] > stamp:
+                self.before_first_command += 1
+                return None
+            self._forget_before(stamp)
+            self.last_ns = stamp
+            return Paired(stamp, nu, None, tag)
+        t0 = self.last_ns
+        # commands in force over (t0, stamp]: the one at t0 (cs[0], see _forget_before) and
+        # every later one stamped before `stamp`
+        j1 = max(1, bisect.bisect_left(cs, stamp))
+        tau = mean_wrench(np.array(cs[:j1], dtype=np.int64), np.array(self._cmd_values[:j1]),
+                          t0, stamp)
+        self._note_step(stamp - t0)
+        self._forget_before(stamp)
+        self.last_ns = stamp
+        return Paired(stamp, nu, tau, tag)
+
+    def _forget_before(self, stamp: int) -> None:
+        """Keep the command in force at ``stamp`` and the later ones."""
+        j = bisect.bisect_right(self._cmd_stamps, stamp) - 1
+        if j > 0:
+            del self._cmd_stamps[:j]
+            del self._cmd_values[:j]
+
+    def _note_step(self, h: int) -> None:
+        if len(self._steps) >= 4:
+            median = sorted(self._steps)[len(self._steps) // 2]
+            if h > GAP_FACTOR * median:
+                self.gaps += 1
+        self._steps.append(h)
+        self.last_step_ns = h
+        self.max_step_ns = h if self.max_step_ns is None else max(self.max_step_ns, h)
+
+
+class LiveObserver:
+    """An observer of the core fed by an :class:`OdomCommandPairing`: stamped estimates out.
+
+    ``observer`` is what :func:`vessel_formation.observers.make_observer` builds (any
+    registered method). Every released sample gives one estimate, stamped with its odometry
+    stamp: (stamp_ns, estimate [N, N, N m], tag).
+    """
+
+    def __init__(self, observer: Any, window_ns: int) -> None:
+        self.observer = observer
+        self.pairing = OdomCommandPairing(window_ns)
+        self.estimates = 0
+        self.last_stamp_ns: int | None = None
+
+    def add_odom(self, stamp_ns: int, nu: Sequence[float], tag: Any = None
+                 ) -> tuple[list[tuple[int, np.ndarray, Any]], str | None]:
+        released, reason = self.pairing.add_odom(stamp_ns, nu, tag)
+        return self._estimate(released), reason
+
+    def add_command(self, stamp_ns: int, tau: Sequence[float]
+                    ) -> tuple[list[tuple[int, np.ndarray, Any]], str | None]:
+        released, reason = self.pairing.add_command(stamp_ns, tau)
+        return self._estimate(released), reason
+
+    def flush(self) -> list[tuple[int, np.ndarray, Any]]:
+        return self._estimate(self.pairing.flush())
+
+    def _estimate(self, released: list[Paired]) -> list[tuple[int, np.ndarray, Any]]:
+        out = []
+        update = self.observer.update
+        for s in released:
+            tau = np.zeros(3) if s.tau is None else s.tau
+            out.append((s.stamp_ns, update(stamp_to_s(s.stamp_ns), s.nu, tau), s.tag))
+            self.last_stamp_ns = s.stamp_ns
+        self.estimates += len(out)
+        return out
