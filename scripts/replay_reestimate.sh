@@ -2,29 +2,38 @@
 # Re-estimate a recorded run through live nodes, one `ros2 run` process each:
 #
 #   scripts/replay_reestimate.sh BAG OBSERVER --out BAG2 [--param NAME=VALUE ...] [--force]
-#                                [--no-lag-compensation] [--mode lockstep|realtime]
-#                                [--rate-factor F] [--timeout S]
+#                                [--model VESSEL=PRESET|FILE ...] [--topic VESSEL:ROLE=TOPIC ...]
+#                                [--standalone] [--no-lag-compensation]
+#                                [--mode lockstep|realtime] [--rate-factor F] [--timeout S]
 #
-# Starts bag_player (publishes the bag's /<v>/odom, /<v>/control_wrench, /<v>/disturbance_true
-# with their stamps), one `observer` per vessel (method OBSERVER, gains as `reestimate` picks
-# them, --param overrides) and the recorder, which writes BAG2: the replayed topics and the new
-# /<v>/disturbance_estimate. The bag must record its scenario, with every topic on the
-# scenario's sample grid (bags of `simulate` or `run_formation.sh --out`); for other bags use
-# `ros2 run vessel_formation reestimate`. Stops every node on Ctrl-C/SIGTERM; exits non-zero if
-# any node failed (2: bad input, nothing started).
+# A bag that records its scenario with every topic on the scenario's sample grid (bags of
+# `simulate` or `run_formation.sh --out`) replays through the project's node graph: bag_player
+# publishes /<v>/odom, /<v>/control_wrench, /<v>/disturbance_true, one `observer` per vessel
+# (method OBSERVER, gains as `reestimate` picks them, --param overrides) and the recorder
+# writes BAG2. Any other bag rosbags reads (MCAP or sqlite3; irregular stamps, held commands,
+# foreign topic names mapped with --topic as in `reestimate`, models with --model), or any bag
+# with --standalone, replays through standalone observers: `bag_player --play` publishes the
+# recorded messages unchanged on /<v>/<role> at their log times (scaled by --rate-factor,
+# default 1) with /clock, one standalone `observer` per vessel (use_sim_time) estimates, and
+# the recorder writes the played topics and /<v>/disturbance_estimate into BAG2, which
+# `report` reads. Stops every node on Ctrl-C/SIGTERM; exits non-zero if any node failed
+# (2: bad input, nothing started).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 
-usage() { sed -n '2,14p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 die() { echo "replay_reestimate: $*" >&2; exit 2; }
 
 bag="" observer="" out="" force=false mode=lockstep rate_factor=1.0 timeout=10 lag=""
-params=()
+params=() mapping=() standalone=""
 while (($#)); do
   case $1 in
     -h|--help) usage; exit 0 ;;
     --out) out=${2:?--out needs a value}; shift 2 ;;
     --param) params+=("${2:?--param needs NAME=VALUE}"); shift 2 ;;
+    --model) mapping+=(--model "${2:?--model needs VESSEL=PRESET|FILE}"); shift 2 ;;
+    --topic) mapping+=(--topic "${2:?--topic needs VESSEL:ROLE=TOPIC}"); shift 2 ;;
+    --standalone) standalone=--standalone; shift ;;
     --force) force=true; shift ;;
     --no-lag-compensation) lag=--no-lag-compensation; shift ;;
     --mode) mode=${2:?--mode needs a value}; shift 2 ;;
@@ -62,27 +71,51 @@ scenario="$work/scenario.yaml"
 plan_args=(--plan-replay "$bag" --scenario-out "$scenario" --observer "$observer")
 for p in "${params[@]}"; do plan_args+=(--param "$p"); done
 [[ -n $lag ]] && plan_args+=("$lag")
-if ! vessels="$(ros2 run vessel_formation bag_player "${plan_args[@]}")"; then
+[[ -n $standalone ]] && plan_args+=("$standalone")
+plan_args+=("${mapping[@]}")
+if ! planned="$(ros2 run vessel_formation bag_player "${plan_args[@]}")"; then
   rm -rf "$work"; exit 2
 fi
-mapfile -t vessel_list <<<"$vessels"
+mapfile -t plan_lines <<<"$planned"
+kind=${plan_lines[0]}
+vessel_list=("${plan_lines[@]:1}")
 ready=$(( ${#vessel_list[@]} + 2 ))           # the observers, the player and the recorder
 
 NODES_PROG=replay_reestimate NODES_WORK="$work"
 nodes_traps
 
-rec_args=(-p "scenario_file:=$scenario" -p "out:=$out" -p "input_timeout_s:=$timeout")
+if [[ $kind == graph ]]; then
+  rec_args=(-p "scenario_file:=$scenario" -p "out:=$out" -p "input_timeout_s:=$timeout")
+else
+  rec_args=(-p "plan_file:=$work/record.yaml" -p "out:=$out" -p "input_timeout_s:=$timeout")
+fi
 [[ $force == true ]] && rec_args+=(-p force:=true)
 nodes_start recorder ros2 run vessel_formation recorder --ros-args -r __node:=recorder "${rec_args[@]}"
-for v in "${vessel_list[@]}"; do
-  # feedforward:=false: no controller runs in a replay (the recorded commands already hold it)
-  nodes_start "/$v/observer" ros2 run vessel_formation observer --ros-args -r "__ns:=/$v" \
-    -p "scenario_file:=$scenario" -p "method:=$observer" -p recording:=true \
-    -p feedforward:=false -p "ready_nodes:=$ready" -p "input_timeout_s:=$timeout"
-done
-nodes_start bag_player ros2 run vessel_formation bag_player --ros-args -r __node:=bag_player \
-  -p "bag:=$bag_abs" -p wait_for_subscribers:=1 -p recording:=true -p "ready_nodes:=$ready" \
-  -p pace_on_estimates:=true -p "mode:=$mode" -p "rate_factor:=$rate_factor"
+if [[ $kind == graph ]]; then
+  for v in "${vessel_list[@]}"; do
+    # feedforward:=false: no controller runs in a replay (the recorded commands already hold it)
+    nodes_start "/$v/observer" ros2 run vessel_formation observer --ros-args -r "__ns:=/$v" \
+      -p "scenario_file:=$scenario" -p "method:=$observer" -p recording:=true \
+      -p feedforward:=false -p "ready_nodes:=$ready" -p "input_timeout_s:=$timeout"
+  done
+  nodes_start bag_player ros2 run vessel_formation bag_player --ros-args -r __node:=bag_player \
+    -p "bag:=$bag_abs" -p wait_for_subscribers:=1 -p recording:=true -p "ready_nodes:=$ready" \
+    -p pace_on_estimates:=true -p "mode:=$mode" -p "rate_factor:=$rate_factor"
+else
+  for v in "${vessel_list[@]}"; do
+    # the player's /clock drives the node clock; a reorder window of 0.5 s of bag time leaves
+    # room for delivery jitter between the topics (the bag's own stamps are in order)
+    nodes_start "/$v/observer" ros2 run vessel_formation observer --ros-args -r "__ns:=/$v" \
+      --params-file "$work/observer_$v.yaml" -p use_sim_time:=true -p announce_ready:=true \
+      -p exit_when_unpublished:=true -p "idle_exit_s:=$timeout" -p reorder_window_s:=0.5
+  done
+  play_args=(--play "$bag_abs" --rate-factor "$rate_factor" --recording --ready-nodes "$ready")
+  for ((i = 0; i < ${#mapping[@]}; i += 2)); do
+    [[ ${mapping[$i]} == --topic ]] && play_args+=(--topic "${mapping[$((i + 1))]}")
+  done
+  nodes_start bag_player ros2 run vessel_formation bag_player "${play_args[@]}" \
+    --ros-args -r __node:=bag_player
+fi
 
 failed=0
 nodes_wait "$timeout" || failed=1

@@ -48,7 +48,9 @@ def run_report(run: RunBag, *, tol: float | None = None,
     """``{"vessels": {name: {...metrics}}, "formation": {...}}`` for one bag.
 
     Settings not given come from the recorded scenario, else the defaults (tol 1e-3 N,
-    steady state from 10 s). A vessel without truth or estimate gets null metrics.
+    steady state from 10 s). A vessel without truth or estimate gets null metrics. Times
+    (t_s, the steady-state start) count from the vessel's first odometry stamp: 0 in the
+    project's bags, a clock reading (e.g. 1.7e18 ns) in a real vessel's.
     """
     cfg = scenario_config(run) or {}
     run_cfg = cfg.get('scenario', {})
@@ -67,6 +69,7 @@ def run_report(run: RunBag, *, tol: float | None = None,
             'samples': int(track.stamp_ns.size),
         }
         keys = ('t_s', 't_s_paper', 'rms_all', 'rms_ss', 'max_ss')
+        t0 = int(track.stamp_ns[0]) if track.stamp_ns.size else 0
         entry.update({k: None for k in keys})
         if track.tau_hat is not None and track.tau_d is not None:
             # compare sample by sample where both exist (a repaired or foreign bag may hold
@@ -76,14 +79,14 @@ def run_report(run: RunBag, *, tol: float | None = None,
                                                 return_indices=True)
             entry['compared_samples'] = int(common.size)
             if common.size:
-                m = estimation_metrics(common / 1e9, track.tau_hat[i_hat], track.tau_d[i_d],
+                m = estimation_metrics((common - t0) / 1e9, track.tau_hat[i_hat], track.tau_d[i_d],
                                        tol=tol, ss_start_s=ss_start_s).to_dict()
                 entry.update({k: m[k] for k in keys})
             eff = effective_disturbance(track)
             if eff is not None:
                 # at sea with thrusters: the observer (fed the commanded wrench) sees the
                 # truth plus what the thrusters failed to deliver (docs/sea_state.md)
-                m = estimation_metrics(track.stamp_ns / 1e9, track.tau_hat, eff, tol=tol,
+                m = estimation_metrics((track.stamp_ns - t0) / 1e9, track.tau_hat, eff, tol=tol,
                                        ss_start_s=ss_start_s).to_dict()
                 entry['vs_effective'] = {k: m[k] for k in keys}
         out['vessels'][name] = entry
@@ -94,6 +97,7 @@ def run_report(run: RunBag, *, tol: float | None = None,
         stamps = run.tracks[leader].stamp_ns
         if all(np.array_equal(t.stamp_ns, stamps) for t in run.tracks.values()):
             out['formation'] = formation_metrics(
-                stamps / 1e9, {v: t.eta for v, t in run.tracks.items()}, offsets, leader,
+                (stamps - stamps[0]) / 1e9, {v: t.eta for v, t in run.tracks.items()}, offsets,
+                leader,
                 ss_start_s=ss_start_s)
     return out

@@ -107,6 +107,7 @@ __all__ = [
     'BAG_VERSION', 'ODOMETRY', 'ROLES', 'SCENARIO_KEY', 'SCENARIO_TOPIC', 'STRING',
     'WORLD_FRAME', 'WRENCH_STAMPED', 'BagStreamWriter', 'McapScan', 'QosPreset', 'RepairResult',
     'RunBag', 'VesselTrack', 'base_frame', 'read_run_bag', 'repair_bag', 'scan_mcap', 'topic',
+    'topic_plan',
     'unfinished_storage', 'write_run_bag',
 ]
 
@@ -956,6 +957,21 @@ def _plan(path: Path, bag_topics: Mapping[str, set[str]],
                 raise BagError(f'{path}: topic {name} has type {", ".join(sorted(actual))}, '
                                f'expected {expected}')
     return plan
+
+
+def topic_plan(path: str | os.PathLike[str],
+               topics: Mapping[str, Mapping[str, str]] | None = None,
+               roles: Collection[str] = ROLES) -> dict[str, dict[str, str]]:
+    """Vessel -> role -> topic that :func:`read_run_bag` reads from the bag at ``path`` with
+    the same ``topics`` and ``roles`` (checked against the bag's topics and types)."""
+    path = Path(path)
+    _check_topics_arg(topics)
+    _check_metadata(path)
+    with Reader(path) as reader:
+        bag_topics: dict[str, set[str]] = {}
+        for conn in reader.connections:
+            bag_topics.setdefault(conn.topic, set()).add(conn.msgtype)
+    return _plan(path, bag_topics, topics, tuple(r for r in ROLES if r in roles or r == 'odom'))
 
 
 def _check_increasing(path: Path, name: str, stamps: np.ndarray) -> None:

@@ -20,7 +20,8 @@ records; :func:`reestimate_run` produces the output tracks.
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable, Mapping
+import re
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -38,14 +39,46 @@ from vessel_formation.observers import (GainsFile, ObserverMethod, gains_from_co
                                         gains_to_config, make_observer, parse_method)
 from vessel_formation.scenario import Scenario, scenario_from_config
 
-__all__ = ['REESTIMATE_KEY', 'ReestimationPlan', 'VesselPlan', 'first_nonfinite',
-           'interval_means', 'mean_wrench', 'model_from_arg', 'plan_reestimation',
+__all__ = ['REESTIMATE_KEY', 'TOPIC_ROLES', 'ReestimationPlan', 'VesselPlan', 'first_nonfinite',
+           'interval_means', 'mean_wrench', 'model_from_arg', 'parse_models', 'parse_topics',
+           'plan_reestimation',
            'reestimate_run', 'reestimate_track']
 
 #: top-level key of the description recorded in re-estimated bags that had no full scenario
 REESTIMATE_KEY = 'reestimate'
 
 Progress = Callable[[int, int], None]
+
+
+#: ``--topic VESSEL:ROLE=TOPIC`` role names (short forms of the issue, and the bag roles)
+TOPIC_ROLES = {'odom': 'odom', 'wrench': 'control_wrench', 'control_wrench': 'control_wrench',
+               'truth': 'disturbance_true', 'disturbance_true': 'disturbance_true'}
+_VESSEL_RE = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+
+
+def parse_topics(items: Sequence[str]) -> dict[str, dict[str, str]] | None:
+    """``VESSEL:ROLE=TOPIC`` items -> ``{vessel: {role: topic}}`` (None if none given)."""
+    if not items:
+        return None
+    out: dict[str, dict[str, str]] = {}
+    for item in items:
+        head, sep, name = item.partition('=')
+        vessel, colon, role = head.partition(':')
+        if not sep or not colon or not vessel or not role or not name:
+            raise ConfigError('--topic', 'expected VESSEL:ROLE=TOPIC', value=item)
+        if not _VESSEL_RE.fullmatch(vessel):
+            raise ConfigError(f'--topic {vessel}:{role}', 'vessel names must match '
+                              '[A-Za-z][A-Za-z0-9_]* (they name the output topics)',
+                              value=vessel)
+        if role not in TOPIC_ROLES:
+            raise ConfigError(f'--topic {vessel}:{role}', 'unknown role; expected one of '
+                              'odom, wrench, truth', value=role)
+        if not name.startswith('/'):
+            raise ConfigError(f'--topic {vessel}:{role}', 'must be an absolute topic name',
+                              value=name)
+        out.setdefault(vessel, {})[TOPIC_ROLES[role]] = name
+    return out
+
 
 
 # ---------------------------------------------------------------------------- wrench means
@@ -172,6 +205,17 @@ def model_from_arg(vessel: str, value: str, *, field: str | None = None) -> Vess
         raise ConfigError(where, f'neither a model preset ({", ".join(sorted(PRESETS))}) '
                           'nor an existing model file', value=value)
     return model_from_config({'file': value}, field=where)
+
+
+def parse_models(items: Sequence[str]) -> dict[str, VesselModel]:
+    """``VESSEL=PRESET|FILE`` items -> ``{vessel: VesselModel}``."""
+    models = {}
+    for item in items:
+        vessel, sep, value = item.partition('=')
+        if not sep or not vessel or not value:
+            raise ConfigError('--model', 'expected VESSEL=PRESET|FILE', value=item)
+        models[vessel] = model_from_arg(vessel, value)
+    return models
 
 
 def _recorded(run: RunBag) -> tuple[Scenario | None, dict[str, Any] | None]:

@@ -9,11 +9,9 @@ only read.
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from vessel_formation.analysis import run_report
 from vessel_formation.bag import RunBag, read_run_bag, write_run_bag
@@ -23,14 +21,10 @@ from vessel_formation.cli.report import (check_recorded_settings, check_values,
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.models import PRESETS
 from vessel_formation.observers import read_gains_file
-from vessel_formation.reestimation import (first_nonfinite, model_from_arg, plan_reestimation,
-                                           reestimate_run)
+from vessel_formation.reestimation import (first_nonfinite, parse_models, parse_topics,
+                                           plan_reestimation, reestimate_run)
 
-#: ``--topic VESSEL:ROLE=TOPIC`` role names (short forms of the issue, and the bag roles)
-TOPIC_ROLES = {'odom': 'odom', 'wrench': 'control_wrench', 'control_wrench': 'control_wrench',
-               'truth': 'disturbance_true', 'disturbance_true': 'disturbance_true'}
 READ_ROLES = ('odom', 'control_wrench', 'disturbance_true')
-_VESSEL_RE = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
 #: show progress from this many samples (all vessels) on: about 1 minute of 3 vessels at 100 Hz
 PROGRESS_MIN_SAMPLES = 18_000
 
@@ -76,41 +70,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--force', action='store_true', help='replace an existing output bag')
     p.add_argument('--quiet', action='store_true', help='no progress output')
     return p
-
-
-def parse_topics(items: Sequence[str]) -> dict[str, dict[str, str]] | None:
-    """``VESSEL:ROLE=TOPIC`` items -> ``{vessel: {role: topic}}`` (None if none given)."""
-    if not items:
-        return None
-    out: dict[str, dict[str, str]] = {}
-    for item in items:
-        head, sep, name = item.partition('=')
-        vessel, colon, role = head.partition(':')
-        if not sep or not colon or not vessel or not role or not name:
-            raise ConfigError('--topic', 'expected VESSEL:ROLE=TOPIC', value=item)
-        if not _VESSEL_RE.fullmatch(vessel):
-            raise ConfigError(f'--topic {vessel}:{role}', 'vessel names must match '
-                              '[A-Za-z][A-Za-z0-9_]* (they name the output topics)',
-                              value=vessel)
-        if role not in TOPIC_ROLES:
-            raise ConfigError(f'--topic {vessel}:{role}', 'unknown role; expected one of '
-                              'odom, wrench, truth', value=role)
-        if not name.startswith('/'):
-            raise ConfigError(f'--topic {vessel}:{role}', 'must be an absolute topic name',
-                              value=name)
-        out.setdefault(vessel, {})[TOPIC_ROLES[role]] = name
-    return out
-
-
-def parse_models(items: Sequence[str]) -> dict[str, Any]:
-    """``VESSEL=PRESET|FILE`` items -> ``{vessel: VesselModel}``."""
-    models = {}
-    for item in items:
-        vessel, sep, value = item.partition('=')
-        if not sep or not vessel or not value:
-            raise ConfigError('--model', 'expected VESSEL=PRESET|FILE', value=item)
-        models[vessel] = model_from_arg(vessel, value)
-    return models
 
 
 def _check_output(src: Path, out: Path, force: bool) -> None:

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -46,7 +47,8 @@ from vessel_formation.bag import WORLD_FRAME, WRENCH_FIELDS, base_frame, read_ru
 from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, VesselFormationError
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_TRUE, ODOM
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, MODES, StartBarrier,
+from vessel_formation.nodes.base import (DATA_QOS, EXIT_BAD_PARAMETER, EXIT_OK, EXIT_TIMEOUT,
+                                         MODES, StartBarrier,
                                          StartupError, declare, declare_positive,
                                          endpoint_gaps)
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, stamp_ns
@@ -340,24 +342,72 @@ def plan_replay(bag: Path, scenario_out: Path, *, observer: str | None,
     return list(run.tracks)
 
 
+def write_standalone_plan(bag: Path, work_dir: Path, **options: Any) -> list[str]:
+    """Plan a replay of ``bag`` through standalone observers
+    (:func:`vessel_formation.replay.plan_standalone_replay`): writes ``record.yaml`` (the
+    recorder's plan) and one params file ``observer_<vessel>.yaml`` per vessel into
+    ``work_dir``; returns the vessels."""
+    from vessel_formation.replay import plan_standalone_replay
+
+    plan = plan_standalone_replay(bag, work_dir, **options)
+    record = {'description': plan.description,
+              'topics': {t: {'type': msgtype, 'count': n}
+                         for t, (msgtype, n) in plan.record.items()}}
+    (work_dir / RECORD_PLAN).write_text(yaml.safe_dump(record, sort_keys=False),
+                                        encoding='utf-8')
+    for vessel, params in plan.vessels.items():
+        text = yaml.safe_dump({f'/{vessel}/observer': {'ros__parameters': params}},
+                              sort_keys=False)
+        (work_dir / f'observer_{vessel}.yaml').write_text(text, encoding='utf-8')
+    for warning in plan.warnings:
+        print(f'warning: {warning}', file=sys.stderr)
+    return list(plan.vessels)
+
+
+#: the recorder's plan of a standalone replay (see :func:`write_standalone_plan`)
+RECORD_PLAN = 'record.yaml'
+
+
 def _plan_main(argv: list[str]) -> int:
     from vessel_formation.cli.common import parse_params
-    
+    from vessel_formation.reestimation import parse_models, parse_topics
+
     p = argparse.ArgumentParser(prog='ros2 run vessel_formation bag_player --plan-replay',
                                 description='Plan a replay of BAG through live observer '
-                                            'nodes (scripts/replay_reestimate.sh).')
+                                            'nodes (scripts/replay_reestimate.sh). Prints the '
+                                            'kind of replay (graph: the project\'s node '
+                                            'graph; standalone: standalone observers) and '
+                                            'the vessels, one a line.')
     p.add_argument('--plan-replay', dest='bag', type=Path, required=True, metavar='BAG')
     p.add_argument('--scenario-out', type=Path, required=True,
-                   help='scenario file to write for the replay nodes')
+                   help='scenario file to write for the replay nodes (graph); the standalone '
+                        'plan files go into its directory')
     p.add_argument('--observer', metavar='NAME')
     p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE')
+    p.add_argument('--model', action='append', default=[], metavar='VESSEL=PRESET|FILE')
+    p.add_argument('--topic', action='append', default=[], metavar='VESSEL:ROLE=TOPIC')
+    p.add_argument('--standalone', action='store_true',
+                   help='standalone observers even for a bag the graph could replay')
     p.add_argument('--no-lag-compensation', dest='lag_compensation', action='store_false',
                    default=None)
     args = p.parse_args(argv)
-    vessels = plan_replay(args.bag, args.scenario_out, observer=args.observer,
-                          params=parse_params(args.param, p),
-                          lag_compensation=args.lag_compensation)
-    print('\n'.join(vessels))
+    params = parse_params(args.param, p)
+    mapped = bool(args.model or args.topic or args.standalone)
+    if not mapped:
+        try:
+            vessels = plan_replay(args.bag, args.scenario_out, observer=args.observer,
+                                  params=params, lag_compensation=args.lag_compensation)
+            print('\n'.join(['graph', *vessels]))
+            return 0
+        except BagError as err:          # not the graph's kind of bag: standalone observers
+            graph_error = err
+    vessels = write_standalone_plan(args.bag, args.scenario_out.parent,
+                                    topics=parse_topics(args.topic),
+                                    models=parse_models(args.model), method=args.observer,
+                                    params=params, lag_compensation=args.lag_compensation)
+    if not mapped:
+        print(f'note: {graph_error}; replaying through standalone observers', file=sys.stderr)
+    print('\n'.join(['standalone', *vessels]))
     return 0
 
 
@@ -373,6 +423,15 @@ def main(args: Any = None) -> int:
         from vessel_formation.cli.common import run_main
 
         return run_main(_plan_main, argv)
+    if '--play' in own:
+        from vessel_formation.nodes.any_bag_player import node_factory
+
+        try:
+            factory = node_factory(own)
+        except StartupError as err:
+            print(f'error: {err}', file=sys.stderr)
+            return EXIT_BAD_PARAMETER
+        return run_node(factory, args)
     return run_node(lambda: BagPlayerNode(), args)
 
 

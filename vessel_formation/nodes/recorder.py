@@ -115,17 +115,31 @@ class RecorderNode(Node):
                                            'after this long [s, wall] without a message'))
         self.startup_timeout_s = float(param('startup_timeout_s', 30.0, 'exit 3 if no '
                                              'publisher appears within this long [s, wall]'))
-        if not path:
+        plan_file = param('plan_file', '', 'instead of scenario_file: a standalone replay\'s '
+                          'plan (bag_player --plan-replay): the topics to record, how many '
+                          'messages each, and the bag\'s description')
+        if not path and not plan_file:
             raise StartupError('parameter scenario_file: required (a scenario YAML path)')
         if not out:
             raise StartupError('parameter out: required (the bag directory to write)')
-        try:
-            scenario = load_scenario(Path(path)).with_overrides(
-                duration_s=duration or None, rate_hz=rate or None)
-        except ConfigError as err:
-            raise StartupError(f'parameter scenario_file: {err}') from err
-        self.expected = scenario.n_steps + 1
-        self.final_stamp = scenario.n_steps * scenario.period_ns
+        if plan_file:
+            topics, text = _read_plan(plan_file)
+            scenario = None
+            self.n_vessels = 0
+            self.final_stamp = 0
+        else:
+            try:
+                scenario = load_scenario(Path(path)).with_overrides(
+                    duration_s=duration or None, rate_hz=rate or None)
+            except ConfigError as err:
+                raise StartupError(f'parameter scenario_file: {err}') from err
+            topics = {key.topic: (ODOMETRY if key.role == ODOM else WRENCH_STAMPED,
+                                  scenario.n_steps + 1) for key in scenario_keys(scenario)}
+            text = scenario.to_yaml()
+            self.final_stamp = scenario.n_steps * scenario.period_ns
+            self.n_vessels = len(scenario.vessels)
+        #: messages each topic must have for the bag to be complete
+        self.expected = {t: n for t, (_, n) in topics.items()}
         self._odom_at_end: set[str] = set()
         try:
             self.writer: BagStreamWriter | None = BagStreamWriter(out, force=force)
@@ -137,23 +151,19 @@ class RecorderNode(Node):
         window_ns = round(float(param('reorder_window_s', REORDER_WINDOW_S, 'messages are '
                                       'written in stamp order: each waits until one this much '
                                       'newer [s, simulated] arrived (or the bag closes)')) * 1e9)
-        self.n_vessels = len(scenario.vessels)
-        for key in scenario_keys(scenario):
-            msg_type, type_name = ((Odometry, ODOMETRY) if key.role == ODOM
-                                   else (WrenchStamped, WRENCH_STAMPED))
-            self.writer.add_topic(key.topic, type_name)
-            self.counts[key.topic] = 0
-            self.order[key.topic] = StampOrder(window_ns)
-            self.create_subscription(msg_type, key.topic, self._callback(key.topic), DATA_QOS,
-                                     raw=True)
+        for name, (type_name, _) in topics.items():
+            msg_type = Odometry if type_name == ODOMETRY else WrenchStamped
+            self.writer.add_topic(name, type_name)
+            self.counts[name] = 0
+            self.order[name] = StampOrder(window_ns)
+            self.create_subscription(msg_type, name, self._callback(name), DATA_QOS, raw=True)
         self.writer.add_topic(SCENARIO_TOPIC, STRING, QosPreset.TRANSIENT_LOCAL)
-        text = scenario.to_yaml()
         string_cls = get_typestore(Stores.ROS2_JAZZY).types[STRING]
         self.writer.write(SCENARIO_TOPIC, 0, string_cls(data=text))
         self.writer.set_custom_data(SCENARIO_KEY, text)
         self.bag_path = Path(out)
         self.subscriptions_data = [s for s in self.subscriptions]
-        self.barrier = StartBarrier(self, 0, scenario_digest(scenario))
+        self.barrier = StartBarrier(self, 0, scenario_digest(scenario) if scenario else None)
         self.exit_code: int | None = None
         self._t_start = self._now()
         self._t_last: float | None = None
@@ -211,8 +221,8 @@ class RecorderNode(Node):
             self._wall_last_ns = time.time_ns()
             if self._wall_first_ns is None:
                 self._wall_first_ns = self._wall_last_ns
-            if self.counts[topic] == self.expected and all(
-                    c >= self.expected for c in self.counts.values()):
+            if self.counts[topic] == self.expected[topic] and all(
+                    c >= self.expected[t] for t, c in self.counts.items()):
                 self.close(EXIT_OK, 'every topic complete')
         return on_message
 
@@ -230,8 +240,8 @@ class RecorderNode(Node):
             if now - self._t_start > self.startup_timeout_s:
                 self.close(EXIT_TIMEOUT, f'no message within {self.startup_timeout_s:g} s')
         elif now - self._t_last > self.input_timeout_s:
-            short = [f'{t} ({c}/{self.expected})' for t, c in self.counts.items()
-                     if c < self.expected]
+            short = [f'{t} ({c}/{self.expected[t]})' for t, c in self.counts.items()
+                     if c < self.expected[t]]
             self.close(EXIT_TIMEOUT, f'no message for {self.input_timeout_s:g} s; incomplete: '
                        + ', '.join(short))
 
@@ -268,6 +278,19 @@ class RecorderNode(Node):
     @property
     def finished(self) -> bool:
         return self.exit_code is not None
+
+
+def _read_plan(path: str) -> tuple[dict[str, tuple[str, int]], str]:
+    """(topic -> (type, messages), description) of a standalone replay's record plan."""
+    from vessel_formation.validate import load_yaml_text, read_text_file
+
+    try:
+        cfg = load_yaml_text(read_text_file(Path(path), what='plan_file'), source=path,
+                             what='plan_file')
+        topics = {str(t): (str(v['type']), int(v['count'])) for t, v in cfg['topics'].items()}
+        return topics, str(cfg['description'])
+    except (ConfigError, KeyError, TypeError, ValueError, AttributeError) as err:
+        raise StartupError(f'parameter plan_file: {path}: not a record plan ({err})') from err
 
 
 def main(args: Any = None) -> int:

@@ -28,8 +28,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from vessel_formation.errors import ConfigError
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, ODOM
 from vessel_formation.models import PRESETS
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, StartupError, declare,
-                                         decode_odometry, decode_wrench)
+from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, StartBarrier, StartupError,
+                                         declare, decode_odometry, decode_wrench,
+                                         endpoint_gaps)
 from vessel_formation.nodes.cdr import OdometryCodec, Rejected, WrenchCodec
 from vessel_formation.observers import (gain_info, gains_class, gains_from_config,
                                         gains_to_config, make_observer, observer_names,
@@ -82,6 +83,10 @@ class StandaloneObserverNode(Node):
         self._next_check = 0.0
         self._next_diag = 0.0
         self.cpu_s = 0.0                           # process time spent in odometry callbacks
+        announce = self._param('announce_ready', False, 'join the start barrier '
+                               '(/vessel_formation/ready) once both inputs have a publisher '
+                               '(a replay\'s player waits for it)', read_only=True)
+        self.barrier = StartBarrier(self, 0) if announce is True else None
         self.create_timer(CHECK_PERIOD_S, self._check, clock=self.wall)
         self.get_logger().info(
             f'observer {self.method.value} ({self.model_name}) on {self.odom_topic} and '
@@ -166,6 +171,9 @@ class StandaloneObserverNode(Node):
         self.idle_exit_s = self._number('idle_exit_s', 0.0, 'exit (status 0) once no message '
                                         'has come for this long after the first [s, wall]; '
                                         '0: run until stopped (a replay sets it)', minimum=0.0)
+        self.exit_when_unpublished = self._param(
+            'exit_when_unpublished', False, 'exit (status 0) once odometry has come and its '
+            'publisher is gone (a replay\'s player finished)') is True
         self.diag_period_s = self._number('diagnostics_period_s', 1.0, 'period of /diagnostics '
                                           '[s, wall]', minimum=0.0, strict=True)
         self.reliability = self._param('input_reliability', 'reliable', 'QoS of the inputs: '
@@ -273,6 +281,8 @@ class StandaloneObserverNode(Node):
     def _check(self) -> None:
         if self.exit_code is not None:
             return
+        if self.barrier is not None and not self.barrier.announced:
+            self.barrier.update(not endpoint_gaps([], [self.odom_sub, self.cmd_sub]))
         now = self._now()
         quiet = None if self._t_input is None else now - self._t_input
         if quiet is not None and quiet >= self.flush_after_s and self.live.pairing.pending:
@@ -289,13 +299,20 @@ class StandaloneObserverNode(Node):
             self._next_diag = now + self.diag_period_s
             self.diagnostics.publish(DiagnosticArray(
                 header=self._header(), status=[self.diagnostic_status()]))
-        if self.idle_exit_s > 0 and quiet is not None and quiet >= self.idle_exit_s:
-            self._publish(self.live.flush())
-            self.get_logger().info(f'no input for {self.idle_exit_s:g} s: '
-                                   f'{self.published} estimates published; exiting '
-                                   f'({self.cpu_per_odometry_us():.0f} us CPU per odometry '
-                                   'message)')
-            self.exit_code = EXIT_OK
+        if quiet is None or self.exit_code is not None:
+            return
+        if self.idle_exit_s > 0 and quiet >= self.idle_exit_s:
+            self._exit(f'no input for {self.idle_exit_s:g} s')
+        elif (self.exit_when_unpublished and quiet >= self.flush_after_s
+              and self.odom_sub.get_publisher_count() == 0):
+            self._exit(f'{self.odom_topic} has no publisher any more')
+
+    def _exit(self, why: str) -> None:
+        self._publish(self.live.flush())
+        self.get_logger().info(f'{why}: {self.published} estimates published; exiting '
+                               f'({self.cpu_per_odometry_us():.0f} us CPU per odometry '
+                               'message)')
+        self.exit_code = EXIT_OK
 
     def _header(self) -> Any:
         from std_msgs.msg import Header
