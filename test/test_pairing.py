@@ -15,7 +15,7 @@ from vessel_formation.models import preset
 from vessel_formation.observers import make_observer
 from vessel_formation.pairing import (DUPLICATE, NON_FINITE, TOO_OLD, LiveObserver,
                                       OdomCommandPairing)
-from vessel_formation.reestimation import reestimate_track
+from vessel_formation.reestimation import interval_means, mean_wrench, reestimate_track
 
 
 def offline(data, method: str = 'tsmo') -> np.ndarray:
@@ -97,6 +97,25 @@ def test_reordering_within_the_window_and_drops_beyond_it() -> None:
     assert np.abs(est - offline(without)[1:]).max() <= 1e-9
 
 
+def test_batches_taken_topic_by_topic_release_after_the_batch() -> None:
+    """A lean loop takes all queued odometry, then all queued commands: with release after
+    the batch even a window of 0 loses no command."""
+    data = make_ragged(4.0)
+    want = offline(data)
+    live = LiveObserver(make_observer('tsmo', preset(MODEL)), window_ns=0)
+    got: dict[int, np.ndarray] = {}
+    edges = np.arange(data.odom_t[0], data.odom_t[-1] + 200_000_000, 200_000_000)
+    for lo, hi in zip(edges[:-1], edges[1:]):      # a 200 ms batch: odometry first
+        for k in np.flatnonzero((data.odom_t >= lo) & (data.odom_t < hi)).tolist():
+            assert live.add_odom(data.odom_t[k], data.nu[k], release=False) == ([], None)
+        for j in np.flatnonzero((data.cmd_t >= lo) & (data.cmd_t < hi)).tolist():
+            assert live.add_command(data.cmd_t[j], data.tau[j])[1] is None
+        got.update({s: e for s, e, _ in live.release()})
+    got.update({s: e for s, e, _ in live.flush()})
+    est = np.array([got[s] for s in data.odom_t[1:].tolist()])
+    assert np.abs(est - want[1:]).max() <= 1e-9
+
+
 def test_gaps_are_longer_steps_and_counted() -> None:
     data = make_ragged(4.0, lost_fraction=0.02)
     pairing = OdomCommandPairing(0)
@@ -130,6 +149,19 @@ def test_bad_samples_are_rejected_and_change_nothing() -> None:
     assert pairing.odom.dropped == {TOO_OLD: 1, DUPLICATE: 1, NON_FINITE: 1}
     with pytest.raises(ValueError, match='window_ns'):
         OdomCommandPairing(-1)
+
+
+def test_mean_wrench_is_interval_means_bit_for_bit() -> None:
+    """The live path's one-interval mean (lists in) is the offline vectorised one exactly."""
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        cs = np.cumsum(rng.integers(1, 5_000_000, size=30)).astype(np.int64)
+        tau = rng.normal(size=(30, 3)) * rng.choice([1e-3, 1.0, 1e3])
+        ts = np.unique(rng.integers(cs[0], cs[-1] + 10_000_000, size=25)).astype(np.int64)
+        want = interval_means(cs, tau, ts)
+        got = [mean_wrench(cs.tolist(), [tuple(r) for r in tau.tolist()], int(a), int(b))
+               for a, b in zip(ts[:-1].tolist(), ts[1:].tolist())]
+        np.testing.assert_array_equal(np.array(got), want)
 
 
 def test_the_core_stays_free_of_ros() -> None:

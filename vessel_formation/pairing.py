@@ -113,10 +113,12 @@ class OdomCommandPairing:
         self._steps: deque[int] = deque(maxlen=HISTORY)
 
     # ------------------------------------------------------------------ input
-    def add_odom(self, stamp_ns: int, nu: Sequence[float], tag: Any = None
-                 ) -> tuple[list[Paired], str | None]:
+    def add_odom(self, stamp_ns: int, nu: Sequence[float], tag: Any = None, *,
+                 release: bool = True) -> tuple[list[Paired], str | None]:
         """Take an odometry sample; returns the samples it released and a rejection reason
-        (None: accepted)."""
+        (None: accepted). With ``release`` False nothing is released until :meth:`release`
+        (a node that takes a batch of messages topic by topic releases after the batch, so
+        the commands of the batch count)."""
         stats = self.odom
         stats.received += 1
         stamp_ns = int(stamp_ns)
@@ -137,7 +139,9 @@ class OdomCommandPairing:
         heapq.heappush(self._pending, (stamp_ns, self._seq, np.array(values), tag))
         self._seq += 1
         self._pending_stamps.add(stamp_ns)
-        return self._raise_mark(stamp_ns), None
+        if self.high_ns is None or stamp_ns > self.high_ns:
+            self.high_ns = stamp_ns
+        return (self.release() if release else []), None
 
     def add_command(self, stamp_ns: int, tau: Sequence[float]
                     ) -> tuple[list[Paired], str | None]:
@@ -180,10 +184,10 @@ class OdomCommandPairing:
         return bool(self._cmd_stamps)
 
     # ------------------------------------------------------------------ release
-    def _raise_mark(self, stamp_ns: int) -> list[Paired]:
-        if self.high_ns is None or stamp_ns > self.high_ns:
-            self.high_ns = stamp_ns
-        assert self.high_ns is not None
+    def release(self) -> list[Paired]:
+        """Release the samples the high-water mark has passed by the window."""
+        if self.high_ns is None:
+            return []
         return self._release(self.high_ns - self.window_ns)
 
     def _release(self, limit_ns: int | None) -> list[Paired]:
@@ -207,11 +211,8 @@ class OdomCommandPairing:
             self.last_ns = stamp
             return Paired(stamp, nu, None, tag)
         t0 = self.last_ns
-        # commands in force over (t0, stamp]: the one at t0 (cs[0], see _forget_before) and
-        # every later one stamped before `stamp`
-        j1 = max(1, bisect.bisect_left(cs, stamp))
-        tau = mean_wrench(np.array(cs[:j1], dtype=np.int64), np.array(self._cmd_values[:j1]),
-                          t0, stamp)
+        # the commands kept start with the one in force at t0 (see _forget_before)
+        tau = mean_wrench(cs, self._cmd_values, t0, stamp)
         self._note_step(stamp - t0)
         self._forget_before(stamp)
         self.last_ns = stamp
@@ -248,10 +249,13 @@ class LiveObserver:
         self.estimates = 0
         self.last_stamp_ns: int | None = None
 
-    def add_odom(self, stamp_ns: int, nu: Sequence[float], tag: Any = None
-                 ) -> tuple[list[tuple[int, np.ndarray, Any]], str | None]:
-        released, reason = self.pairing.add_odom(stamp_ns, nu, tag)
+    def add_odom(self, stamp_ns: int, nu: Sequence[float], tag: Any = None, *,
+                 release: bool = True) -> tuple[list[tuple[int, np.ndarray, Any]], str | None]:
+        released, reason = self.pairing.add_odom(stamp_ns, nu, tag, release=release)
         return self._estimate(released), reason
+
+    def release(self) -> list[tuple[int, np.ndarray, Any]]:
+        return self._estimate(self.pairing.release())
 
     def add_command(self, stamp_ns: int, tau: Sequence[float]
                     ) -> tuple[list[tuple[int, np.ndarray, Any]], str | None]:

@@ -19,6 +19,7 @@ records; :func:`reestimate_run` produces the output tracks.
 """
 from __future__ import annotations
 
+import bisect
 import copy
 import re
 from collections.abc import Callable, Mapping, Sequence
@@ -127,16 +128,30 @@ def interval_means(ctrl_stamps_ns: np.ndarray, tau: np.ndarray,
     return out
 
 
-def mean_wrench(ctrl_stamps_ns: np.ndarray, tau: np.ndarray, t0_ns: int,
+def mean_wrench(ctrl_stamps_ns: Sequence[int] | np.ndarray, tau: Any, t0_ns: int,
                 t1_ns: int) -> np.ndarray:
     """Mean of the zero-order-held command series over (t0, t1] [N, N, N m].
 
-    The command stamped t_j applies from t_j until the next stamp. Exact: one command
-    covering the interval is returned as is (see :func:`interval_means`).
+    The command stamped t_j applies from t_j until the next stamp; ``ctrl_stamps_ns`` must
+    be strictly increasing (not checked here) and ``tau`` has one row of 3 per stamp. The
+    arithmetic of :func:`interval_means`, bit for bit (tested): one command covering the
+    interval is returned as is (found without numpy: the live observer's per-sample path,
+    :mod:`vessel_formation.pairing`, mostly takes this branch); otherwise
+    :func:`interval_means` integrates the commands acting in the interval.
     """
     if not t1_ns > t0_ns:
         raise ValueError(f'empty interval ({t0_ns}, {t1_ns}] ns')
-    return interval_means(ctrl_stamps_ns, tau, np.array([t0_ns, t1_ns]))[0]
+    cs = ctrl_stamps_ns.tolist() if isinstance(ctrl_stamps_ns, np.ndarray) else ctrl_stamps_ns
+    t0, t1 = int(t0_ns), int(t1_ns)
+    j0 = bisect.bisect_right(cs, t0) - 1              # the command in force at t0
+    if j0 < 0:
+        raise ValueError(f'the interval from {t0} ns starts before the first command'
+                         + (f' ({int(cs[0])} ns)' if len(cs) else ' (there is none)'))
+    j1 = bisect.bisect_left(cs, t1)                   # commands j0 .. j1-1 act in between
+    if j1 - j0 == 1:
+        return np.array(tau[j0], dtype=np.float64)
+    return interval_means(np.array(cs[j0:j1], dtype=np.int64),
+                          np.array(tau[j0:j1], dtype=np.float64), np.array([t0, t1]))[0]
 
 
 # ---------------------------------------------------------------------------- one track

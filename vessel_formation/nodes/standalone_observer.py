@@ -82,7 +82,9 @@ class StandaloneObserverNode(Node):
         self._warned_no_command = False
         self._next_check = 0.0
         self._next_diag = 0.0
-        self.cpu_s = 0.0                           # process time spent in odometry callbacks
+        self._cpu_first: float | None = None       # process time at the first odometry
+        #: driven by the lean loop (poll() after every batch): release there, not per message
+        self.batched = False
         announce = self._param('announce_ready', False, 'join the start barrier '
                                '(/vessel_formation/ready) once both inputs have a publisher '
                                '(a replay\'s player waits for it)', read_only=True)
@@ -207,11 +209,11 @@ class StandaloneObserverNode(Node):
             self.get_logger().warning(text, throttle_duration_sec=5.0)
 
     def _on_odom(self, data: bytes) -> None:
-        cpu = time.process_time()
         now = self._now()
         self._t_input = now
         if self._t_first_odom is None:
             self._t_first_odom = now
+            self._cpu_first = time.process_time()
         try:
             stamp, value, bad = decode_odometry(data)
             child = OdometryCodec.frames(data)[1]
@@ -234,12 +236,11 @@ class StandaloneObserverNode(Node):
             self._reject(self.odom_topic, f'child_frame_id is not {self.child_frame!r}',
                          f' (got {child!r}; stamp {stamp} ns)')
             return
-        out, reason = self.live.add_odom(stamp, value[1], child)
+        out, reason = self.live.add_odom(stamp, value[1], child, release=not self.batched)
         if reason is not None:
             self._reject(self.odom_topic, reason, f' (stamp {stamp} ns; last estimated '
                          f'{self.live.pairing.last_ns} ns)')
         self._publish(out)
-        self.cpu_s += time.process_time() - cpu
 
     def _on_command(self, data: bytes) -> None:
         self._t_input = self._now()
@@ -271,7 +272,12 @@ class StandaloneObserverNode(Node):
 
     # ------------------------------------------------------------------ periodic
     def poll(self) -> float:
-        """Under the lean loop: run the periodic checks when due; seconds until the next."""
+        """Under the lean loop (called after every batch of messages): estimate what the
+        batch released, run the periodic checks when due; seconds until the next."""
+        # the lean loop takes a batch topic by topic (all odometry, then all commands):
+        # releasing after the batch lets its commands count for its odometry
+        self.batched = True
+        self._publish(self.live.release())
         now = self._now()
         if now >= self._next_check:
             self._check()
@@ -320,8 +326,12 @@ class StandaloneObserverNode(Node):
         return Header(stamp=self.get_clock().now().to_msg())
 
     def cpu_per_odometry_us(self) -> float:
+        """Process CPU time (every thread: executor, DDS, observer) since the first odometry
+        message, per odometry message received [us]."""
+        if self._cpu_first is None:
+            return 0.0
         n = max(1, self.live.pairing.odom.received)
-        return 1e6 * self.cpu_s / n
+        return 1e6 * (time.process_time() - self._cpu_first) / n
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """The node's health: rates, gaps, drops, the last step (docs/observer_on_your_vessel.md)."""
