@@ -127,11 +127,11 @@ def test_live_estimates_equal_offline_on_irregular_data(ros_context: Any, execut
     assert spin_until(ex, lambda: any(_values(d).get('estimates published') == str(n)
                                       for d in rig.diags), 5.0)
     values = _values(rig.diags[-1])
-    assert values['dropped /boat/nav/odom: duplicate stamp'] == '1'
+    assert values['dropped /boat/nav/odom: duplicate header.stamp'] == '1'
     assert int(values['gaps']) >= 1 and values['odom before the first command'] == '1'
     assert 80 <= float(values['odom rate [Hz]']) <= 125
     assert 0.008 <= float(values['last step [s]']) <= 0.012 * 3
-    assert node.live.pairing.odom.dropped == {'duplicate stamp': 1}
+    assert node.live.pairing.odom.dropped == {'duplicate header.stamp': 1}
 
 
 def _values(array: Any) -> dict[str, str]:
@@ -178,3 +178,94 @@ def test_bad_parameters_fail_at_start_naming_the_parameter(ros_context: Any, par
     with pytest.raises(StartupError, match=needle):
         make_observer_node(context=ros_context, parameter_overrides=[
             Parameter(k, value=v) for k, v in {'model': MODEL, **params}.items()])
+
+
+# ------------------------------------------------------------------ bad input
+
+def test_bad_messages_are_dropped_counted_named_and_change_nothing(
+        ros_context: Any, executor: Any, capfd: pytest.CaptureFixture[str]) -> None:
+    ex, made = executor
+    data = make_ragged(2.0)
+    node = observer(ros_context, made, ex, reorder_window_s=0.05)
+    rig = Rig(ros_context)
+    made.append(rig.node)
+    ex.add_node(rig.node)
+    assert spin_until(ex, rig.connected, 20.0)
+    order = arrival_order(data)
+    bad_odom = []
+    nan = data.nu[50].copy()
+    nan[1] = np.nan
+    bad_odom.append((order.index(('odom', 50)),
+                     odometry_msg(int(data.odom_t[50]), data.eta[50], nan)))
+    bad_odom.append((order.index(('odom', 60)),
+                     odometry_msg(int(data.odom_t[60]), data.eta[60], data.nu[60], child='')))
+    back = order.index(('odom', 100)) + 1          # stamp of sample 10, long estimated
+    bad_odom.append((back, odometry_msg(int(data.odom_t[10]), data.eta[10], data.nu[10])))
+    j = next(j for j, t in enumerate(data.cmd_t) if t > data.odom_t[120])
+    bad_tau = data.tau[j].copy()
+    bad_tau[2] = np.inf
+    bad_cmd = (order.index(('cmd', j)), wrench_msg(int(data.cmd_t[j]) - 1, bad_tau))
+    # send in order, the bad ones just before the position given
+    inserts: dict[int, list[tuple[Any, str]]] = {}
+    for i, msg in bad_odom:
+        inserts.setdefault(i, []).append((msg, 'nav_msgs/msg/Odometry'))
+    inserts.setdefault(bad_cmd[0], []).append((bad_cmd[1], 'geometry_msgs/msg/WrenchStamped'))
+    for i, item in enumerate(order):
+        for msg, msgtype in inserts.get(i, []):
+            pub = rig.odom if msgtype.startswith('nav') else rig.cmd
+            pub.publish(bytes(TS.serialize_cdr(msg, msgtype)))
+        rig.send([item], data)
+    n = len(data.odom_t) - 1
+    assert spin_while_progressing(ex, lambda: len(rig.got) >= n, lambda: len(rig.got))
+    est = np.array([rig.got[s] for s in data.odom_t[1:].tolist()])
+    assert np.abs(est - offline(data)[1:]).max() <= 1e-9     # the state was never corrupted
+    odom, cmd = TOPICS['odom'], TOPICS['control_wrench']
+    assert node.rejected == {
+        f'{odom}: non-finite twist.twist.linear.y': 1,
+        f'{odom}: child_frame_id empty': 1,
+        f'{odom}: header.stamp older than the reorder window': 1,
+        f'{cmd}: non-finite wrench.torque.z': 1}
+    assert spin_until(ex, lambda: any(_values(d).get('dropped') == '4' for d in rig.diags),
+                      5.0)
+    err = capfd.readouterr().err
+    for label in node.rejected:
+        assert f'dropped a message on {label}' in err, label
+
+
+def test_a_silent_command_topic_warns_and_nothing_is_published(
+        ros_context: Any, executor: Any, capfd: pytest.CaptureFixture[str]) -> None:
+    ex, made = executor
+    data = make_ragged(1.0)
+    node = observer(ros_context, made, ex, command_timeout_s=0.3, reorder_window_s=0.0)
+    rig = Rig(ros_context)
+    made.append(rig.node)
+    ex.add_node(rig.node)
+    assert spin_until(ex, rig.connected, 20.0)
+    rig.send([('odom', k) for k in range(len(data.odom_t))], data)
+    assert spin_until(ex, lambda: node.live.pairing.odom.received == len(data.odom_t), 10.0)
+    warned = spin_until(ex, lambda: any(
+        s.message == f'no command on {TOPICS["control_wrench"]}' for d in rig.diags
+        for s in d.status), 5.0)
+    assert warned and rig.got == {} and node.published == 0
+    assert node.live.pairing.before_first_command == len(data.odom_t)
+    assert f'no command on {TOPICS["control_wrench"]} for 0.3 s' in capfd.readouterr().err
+
+
+@pytest.mark.parametrize('params, needle', [
+    ([], 'parameter model: required without scenario_file'),
+    (['-p', 'model:=no_such_boat'], 'parameter model'),
+    (['-p', f'model:={MODEL}', '-p', 'method:=warp'], 'parameter method'),
+    (['-p', f'model:={MODEL}', '-p', 'command_timeout_s:=0.0'], 'parameter command_timeout_s'),
+])
+def test_start_up_errors_exit_2_naming_the_parameter(params: list[str], needle: str,
+                                                     ros_domain: int) -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(ros_domain),
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    proc = subprocess.run([sys.executable, '-m', 'vessel_formation.nodes.observer',
+                           '--ros-args', *params], env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and needle in proc.stderr, proc.stderr

@@ -41,8 +41,8 @@ __all__ = ['DUPLICATE', 'GAP_FACTOR', 'NON_FINITE', 'TOO_OLD', 'LiveObserver',
            'OdomCommandPairing', 'Paired', 'StreamStats']
 
 #: rejection reasons (stable labels: they key the drop counters)
-DUPLICATE = 'duplicate stamp'
-TOO_OLD = 'older than the reorder window'
+DUPLICATE = 'duplicate header.stamp'
+TOO_OLD = 'header.stamp older than the reorder window'
 NON_FINITE = 'non-finite value'
 #: an interval longer than this many times the median of the recent ones counts as a gap
 GAP_FACTOR = 1.5
