@@ -135,6 +135,18 @@ def ros_context(ros_domain: int) -> Iterator[Any]:
     finally:
         ctx.try_shutdown()
 
+@pytest.fixture
+def executor(ros_context: Any):
+    """(a SingleThreadedExecutor on the test's context, a list of nodes to destroy after)."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ros_context)
+    made: list[Any] = []
+    yield ex, made
+    ex.shutdown()
+    for node in made:
+        node.destroy_node()
+
 
 def spin_until(executor: Any, condition: Callable[[], bool], timeout_s: float) -> bool:
     """Spin ``executor`` until ``condition()`` holds or ``timeout_s`` (wall) passes."""

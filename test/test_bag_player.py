@@ -18,7 +18,6 @@ rclpy = pytest.importorskip('rclpy')
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from vessel_formation.bag import read_run_bag  # noqa: E402
@@ -62,16 +61,6 @@ class EstimateCollector:
 
     def series(self, vessel: str) -> np.ndarray:
         return np.array([self.got[vessel][s] for s in sorted(self.got[vessel])])
-
-
-@pytest.fixture
-def executor(ros_context: Any):
-    ex = SingleThreadedExecutor(context=ros_context)
-    made: list[Any] = []
-    yield ex, made
-    ex.shutdown()
-    for node in made:
-        node.destroy_node()
 
 
 def test_player_and_live_observers_reproduce_the_recorded_estimates(

@@ -18,7 +18,6 @@ from ragged import MODEL, T0_NS, TOPIC_ARGS, TOPICS, make_ragged, ragged_bag
 rclpy = pytest.importorskip('rclpy')
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from vessel_formation.bag import read_run_bag  # noqa: E402
@@ -67,16 +66,6 @@ def check_equal(live: dict[int, np.ndarray], track: Any) -> float:
     assert diff <= 1e-9, diff
     assert np.abs(track.tau_hat).max() > 1.0
     return diff
-
-
-@pytest.fixture
-def executor(ros_context: Any):
-    ex = SingleThreadedExecutor(context=ros_context)
-    made: list[Any] = []
-    yield ex, made
-    ex.shutdown()
-    for node in made:
-        node.destroy_node()
 
 
 def play_in_process(bag: Path, ros_context: Any, ex: Any, made: list) -> tuple[dict, Any]:

@@ -15,7 +15,6 @@ rclpy = pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from vessel_formation.bag import VesselTrack  # noqa: E402
@@ -79,16 +78,6 @@ def arrival_order(data: Ragged) -> list[tuple[str, int]]:
     return [(s, i) for _, s, i in items]
 
 
-@pytest.fixture
-def executor(ros_context: Any):
-    ex = SingleThreadedExecutor(context=ros_context)
-    made: list[Any] = []
-    yield ex, made
-    ex.shutdown()
-    for node in made:
-        node.destroy_node()
-
-
 def observer(ros_context: Any, made: list, ex: Any, **params: Any) -> StandaloneObserverNode:
     params = {'model': MODEL, 'flush_after_s': 0.3, 'diagnostics_period_s': 0.2, **params}
     node = make_observer_node(context=ros_context, namespace='/boat', cli_args=REMAP,
@@ -100,15 +89,22 @@ def observer(ros_context: Any, made: list, ex: Any, **params: Any) -> Standalone
     return node
 
 
-def test_live_estimates_equal_offline_on_irregular_data(ros_context: Any, executor: Any) -> None:
-    ex, made = executor
-    data = make_ragged(3.0)
-    assert data.lost >= 1                         # a lost sample: a longer step
-    node = observer(ros_context, made, ex, reorder_window_s=0.05)
+def connected(ros_context: Any, made: list, ex: Any, **params: Any
+              ) -> tuple[StandaloneObserverNode, Rig]:
+    """An observer and a test rig, connected both ways."""
+    node = observer(ros_context, made, ex, **params)
     rig = Rig(ros_context)
     made.append(rig.node)
     ex.add_node(rig.node)
     assert spin_until(ex, rig.connected, 20.0)
+    return node, rig
+
+
+def test_live_estimates_equal_offline_on_irregular_data(ros_context: Any, executor: Any) -> None:
+    ex, made = executor
+    data = make_ragged(3.0)
+    assert data.lost >= 1                         # a lost sample: a longer step
+    node, rig = connected(ros_context, made, ex, reorder_window_s=0.05)
     order = arrival_order(data)
     i = order.index(('odom', 100))                # out of order: 100 after 101 and 102
     order.insert(order.index(('odom', 102)) + 1, order.pop(i))
@@ -186,11 +182,7 @@ def test_bad_messages_are_dropped_counted_named_and_change_nothing(
         ros_context: Any, executor: Any, capfd: pytest.CaptureFixture[str]) -> None:
     ex, made = executor
     data = make_ragged(2.0)
-    node = observer(ros_context, made, ex, reorder_window_s=0.05)
-    rig = Rig(ros_context)
-    made.append(rig.node)
-    ex.add_node(rig.node)
-    assert spin_until(ex, rig.connected, 20.0)
+    node, rig = connected(ros_context, made, ex, reorder_window_s=0.05)
     order = arrival_order(data)
     bad_odom = []
     nan = data.nu[50].copy()
@@ -236,11 +228,7 @@ def test_a_silent_command_topic_warns_and_nothing_is_published(
         ros_context: Any, executor: Any, capfd: pytest.CaptureFixture[str]) -> None:
     ex, made = executor
     data = make_ragged(1.0)
-    node = observer(ros_context, made, ex, command_timeout_s=0.3, reorder_window_s=0.0)
-    rig = Rig(ros_context)
-    made.append(rig.node)
-    ex.add_node(rig.node)
-    assert spin_until(ex, rig.connected, 20.0)
+    node, rig = connected(ros_context, made, ex, command_timeout_s=0.3, reorder_window_s=0.0)
     rig.send([('odom', k) for k in range(len(data.odom_t))], data)
     assert spin_until(ex, lambda: node.live.pairing.odom.received == len(data.odom_t), 10.0)
     warned = spin_until(ex, lambda: any(

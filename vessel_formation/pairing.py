@@ -119,23 +119,12 @@ class OdomCommandPairing:
         (None: accepted). With ``release`` False nothing is released until :meth:`release`
         (a node that takes a batch of messages topic by topic releases after the batch, so
         the commands of the batch count)."""
-        stats = self.odom
-        stats.received += 1
         stamp_ns = int(stamp_ns)
         values = [float(x) for x in nu]
-        if len(values) != 3 or not _finite(values):
-            reason: str | None = NON_FINITE
-        elif self.last_ns is not None and stamp_ns < self.last_ns:
-            reason = TOO_OLD
-        elif stamp_ns == self.last_ns or stamp_ns in self._pending_stamps:
-            reason = DUPLICATE
-        else:
-            reason = None
+        reason = self._verdict(self.odom, values, stamp_ns, stamp_ns == self.last_ns
+                               or stamp_ns in self._pending_stamps)
         if reason is not None:
-            stats.dropped[reason] += 1
             return [], reason
-        stats.accepted += 1
-        stats.stamps.append(stamp_ns)
         heapq.heappush(self._pending, (stamp_ns, self._seq, np.array(values), tag))
         self._seq += 1
         self._pending_stamps.add(stamp_ns)
@@ -147,28 +136,36 @@ class OdomCommandPairing:
                     ) -> tuple[list[Paired], str | None]:
         """Take a command (applied from its stamp until the next one); returns the samples
         it released (none: only odometry releases) and a rejection reason (None: accepted)."""
-        stats = self.command
-        stats.received += 1
         stamp_ns = int(stamp_ns)
         values = tuple(float(x) for x in tau)
         i = bisect.bisect_left(self._cmd_stamps, stamp_ns)
-        if len(values) != 3 or not _finite(values):
-            reason: str | None = NON_FINITE
-        elif self.last_ns is not None and stamp_ns < self.last_ns:
-            reason = TOO_OLD          # it would change an interval already estimated
-        elif i < len(self._cmd_stamps) and self._cmd_stamps[i] == stamp_ns:
-            reason = DUPLICATE
-        else:
-            reason = None
+        reason = self._verdict(self.command, values, stamp_ns,
+                               i < len(self._cmd_stamps) and self._cmd_stamps[i] == stamp_ns)
         if reason is not None:
-            stats.dropped[reason] += 1
             return [], reason
-        stats.accepted += 1
-        stats.stamps.append(stamp_ns)
         a, b, c = values
         self._cmd_stamps.insert(i, stamp_ns)
         self._cmd_values.insert(i, (a, b, c))
         return [], None
+
+    def _verdict(self, stats: StreamStats, values: Sequence[float], stamp_ns: int,
+                 duplicate: bool) -> str | None:
+        """Count a message on ``stats``; its rejection reason, or None (accepted). A command
+        stamped before the last estimated odometry would change an interval already
+        estimated: too old, as an odometry sample at or before it is."""
+        stats.received += 1
+        if len(values) != 3 or not _finite(values):
+            reason: str | None = NON_FINITE
+        elif self.last_ns is not None and stamp_ns < self.last_ns:
+            reason = TOO_OLD
+        elif duplicate:
+            reason = DUPLICATE
+        else:
+            stats.accepted += 1
+            stats.stamps.append(stamp_ns)
+            return None
+        stats.dropped[reason] += 1
+        return reason
 
     def flush(self) -> list[Paired]:
         """Release every waiting sample (the inputs went quiet)."""

@@ -33,8 +33,8 @@ from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from vessel_formation.errors import VesselFormationError
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, StartBarrier,
-                                         StartupError, endpoint_gaps)
+from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, PlayerStart,
+                                         StartBarrier, StartupError)
 from vessel_formation.reestimation import parse_topics
 from vessel_formation.replay import play_messages, play_topics
 
@@ -43,7 +43,7 @@ CLOCK_QOS = QoSProfile(depth=10)
 SLICE_S = 0.02
 
 
-class AnyBagPlayerNode(Node):
+class AnyBagPlayerNode(PlayerStart, Node):
     """Plays a bag's vessel topics as recorded (see the module docstring)."""
 
     def __init__(self, bag: str, *, topics: dict[str, dict[str, str]] | None = None,
@@ -107,19 +107,8 @@ class AnyBagPlayerNode(Node):
             return 0.1
         now = self._now()
         if self._state == 'connecting':
-            gaps = endpoint_gaps(self._expected, [])
-            ready = not gaps
-            if self.barrier is not None:
-                ready = self.barrier.update(not gaps)
-            if not ready:
-                if now - self._t_start > self.startup_timeout_s:
-                    why = '; '.join(gaps) if gaps else (self.barrier.status()
-                                                        if self.barrier else '')
-                    self._finish(EXIT_TIMEOUT, 'the subscribers did not connect within '
-                                 f'{self.startup_timeout_s:g} s: {why}')
+            if not self._connected(now, self._expected, []):
                 return 0.01
-            self._state = 'playing'
-            self._t_play = self._t_progress = now
             self.get_logger().info(f'playing {self.bag}: {", ".join(sorted(self.sources))} '
                                    f'at {self.rate_factor:g}x')
         if self._state == 'playing':

@@ -48,9 +48,8 @@ from vessel_formation.dynamics import yaw_to_quaternion
 from vessel_formation.errors import BagError, VesselFormationError
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_TRUE, ODOM
 from vessel_formation.nodes.base import (DATA_QOS, EXIT_BAD_PARAMETER, EXIT_OK, EXIT_TIMEOUT,
-                                         MODES, StartBarrier,
-                                         StartupError, declare, declare_positive,
-                                         endpoint_gaps)
+                                         MODES, PlayerStart, StartBarrier, StartupError,
+                                         declare, declare_positive)
 from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, stamp_ns
 from vessel_formation.nodes.runner import run_node
 
@@ -81,7 +80,7 @@ class _Stream:
         self.publisher = node.create_publisher(msg_type, self.topic, DATA_QOS)
 
 
-class BagPlayerNode(Node):
+class BagPlayerNode(PlayerStart, Node):
     """Publishes the recorded odometry and wrench topics of a bag (see the module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -218,20 +217,9 @@ class BagPlayerNode(Node):
             return 0.1
         now = self._now()
         if self._state == 'connecting':
-            gaps = endpoint_gaps([(s.publisher, s.expected) for s in self.streams],
-                                 self.pace_subs)
-            ready = not gaps
-            if self.barrier is not None:
-                ready = self.barrier.update(not gaps)
-            if not ready:
-                if now - self._t_start > self.startup_timeout_s:
-                    why = '; '.join(gaps) if gaps else (self.barrier.status()
-                                                        if self.barrier else '')
-                    self._finish(EXIT_TIMEOUT, 'the subscribers did not connect within '
-                                 f'{self.startup_timeout_s:g} s: {why}')
+            if not self._connected(now, [(s.publisher, s.expected) for s in self.streams],
+                                   self.pace_subs):
                 return 0.01
-            self._state = 'playing'
-            self._t_play = self._t_progress = now
             self.get_logger().info(f'playing {len(self._items)} messages on '
                                    f'{len(self.streams)} topics ({self.mode})')
         if self._state == 'playing':

@@ -178,6 +178,40 @@ def endpoint_gaps(publishers: list[tuple[Any, int]], subscriptions: list[Any]) -
     return gaps
 
 
+class PlayerStart:
+    """The start of a bag player (mixed into its Node): ``_connected`` is True once every
+    publisher has its subscribers, every subscription a publisher and, with ``barrier``,
+    every node of the run announced itself; it then moves ``_state`` to ``playing``. After
+    ``startup_timeout_s`` without that the player finishes with exit status 3 naming what is
+    missing. The player provides ``barrier``, ``startup_timeout_s``, ``_t_start``, ``_state``,
+    ``_t_play``, ``_t_progress`` and ``_finish(code, why)``."""
+
+    barrier: StartBarrier | None
+    startup_timeout_s: float
+    _t_start: float
+    _state: str
+    _t_play: float
+    _t_progress: float
+
+    def _finish(self, code: int, why: str) -> None:
+        raise NotImplementedError
+
+    def _connected(self, now: float, publishers: list[tuple[Any, int]],
+                   subscriptions: list[Any]) -> bool:
+        gaps = endpoint_gaps(publishers, subscriptions)
+        ready = not gaps
+        if self.barrier is not None:
+            ready = self.barrier.update(not gaps)
+        if ready:
+            self._state = 'playing'
+            self._t_play = self._t_progress = now
+        elif now - self._t_start > self.startup_timeout_s:
+            why = '; '.join(gaps) if gaps else (self.barrier.status() if self.barrier else '')
+            self._finish(EXIT_TIMEOUT, f'the subscribers did not connect within '
+                         f'{self.startup_timeout_s:g} s: {why}')
+        return ready
+
+
 #: rclpy node services a graph node does without: the six parameter services, the type-
 #: description service and the /rosout publisher are 15 of a node's ~22 DDS endpoints, and
 #: endpoint discovery exchanges every endpoint with every other participant (quadratic in the

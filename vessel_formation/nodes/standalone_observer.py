@@ -24,6 +24,7 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
 
 from vessel_formation.errors import ConfigError
 from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, ODOM
@@ -208,24 +209,40 @@ class StandaloneObserverNode(Node):
         else:
             self.get_logger().warning(text, throttle_duration_sec=5.0)
 
+    def _decode(self, topic: str, decode: Any, data: bytes) -> tuple[int, Any] | None:
+        """(stamp, value) of a message, or None after rejecting it (malformed, implausible,
+        non-finite: the log names the topic and the field)."""
+        try:
+            stamp, value, bad = decode(data)
+        except Rejected as err:
+            self._reject(topic, err.reason, err.detail)
+            return None
+        except ValueError as err:
+            self._reject(topic, f'malformed message ({err})')
+            return None
+        if bad is not None:
+            self._reject(topic, f'non-finite {bad}', f' (stamp {stamp} ns)')
+            return None
+        return stamp, value
+
+    def _taken(self, topic: str, stamp: int, result: tuple[list, str | None]) -> None:
+        out, reason = result
+        if reason is not None:
+            self._reject(topic, reason, f' (stamp {stamp} ns; last estimated '
+                         f'{self.live.pairing.last_ns} ns)')
+        self._publish(out)
+
     def _on_odom(self, data: bytes) -> None:
         now = self._now()
         self._t_input = now
         if self._t_first_odom is None:
             self._t_first_odom = now
             self._cpu_first = time.process_time()
-        try:
-            stamp, value, bad = decode_odometry(data)
-            child = OdometryCodec.frames(data)[1]
-        except Rejected as err:
-            self._reject(self.odom_topic, err.reason, err.detail)
+        decoded = self._decode(self.odom_topic, decode_odometry, data)
+        if decoded is None:
             return
-        except ValueError as err:
-            self._reject(self.odom_topic, f'malformed message ({err})')
-            return
-        if bad is not None:
-            self._reject(self.odom_topic, f'non-finite {bad}', f' (stamp {stamp} ns)')
-            return
+        stamp, (_, nu) = decoded
+        child = OdometryCodec.frames(data)[1]
         if not child:
             self._reject(self.odom_topic, 'child_frame_id empty', ' (REP-105: the twist is in '
                          'the child frame; the estimate is published in it)')
@@ -236,30 +253,14 @@ class StandaloneObserverNode(Node):
             self._reject(self.odom_topic, f'child_frame_id is not {self.child_frame!r}',
                          f' (got {child!r}; stamp {stamp} ns)')
             return
-        out, reason = self.live.add_odom(stamp, value[1], child, release=not self.batched)
-        if reason is not None:
-            self._reject(self.odom_topic, reason, f' (stamp {stamp} ns; last estimated '
-                         f'{self.live.pairing.last_ns} ns)')
-        self._publish(out)
+        self._taken(self.odom_topic, stamp,
+                    self.live.add_odom(stamp, nu, child, release=not self.batched))
 
     def _on_command(self, data: bytes) -> None:
         self._t_input = self._now()
-        try:
-            stamp, value, bad = decode_wrench(data)
-        except Rejected as err:
-            self._reject(self.cmd_topic, err.reason, err.detail)
-            return
-        except ValueError as err:
-            self._reject(self.cmd_topic, f'malformed message ({err})')
-            return
-        if bad is not None:
-            self._reject(self.cmd_topic, f'non-finite {bad}', f' (stamp {stamp} ns)')
-            return
-        out, reason = self.live.add_command(stamp, value)
-        if reason is not None:
-            self._reject(self.cmd_topic, reason, f' (stamp {stamp} ns; last estimated '
-                         f'{self.live.pairing.last_ns} ns)')
-        self._publish(out)
+        decoded = self._decode(self.cmd_topic, decode_wrench, data)
+        if decoded is not None:
+            self._taken(self.cmd_topic, decoded[0], self.live.add_command(*decoded))
 
     def _publish(self, estimates: list[tuple[int, Any, Any]]) -> None:
         for stamp, est, frame in estimates:
@@ -320,9 +321,7 @@ class StandaloneObserverNode(Node):
                                'message)')
         self.exit_code = EXIT_OK
 
-    def _header(self) -> Any:
-        from std_msgs.msg import Header
-
+    def _header(self) -> Header:
         return Header(stamp=self.get_clock().now().to_msg())
 
     def cpu_per_odometry_us(self) -> float:
@@ -334,7 +333,8 @@ class StandaloneObserverNode(Node):
         return 1e6 * (time.process_time() - self._cpu_first) / n
 
     def diagnostic_status(self) -> DiagnosticStatus:
-        """The node's health: rates, gaps, drops, the last step (docs/observer_on_your_vessel.md)."""
+        """The node's health: rates, gaps, drops, the last step (see
+        docs/observer_on_your_vessel.md)."""
         p = self.live.pairing
         values: list[tuple[str, Any]] = [
             ('odom topic', self.odom_topic), ('command topic', self.cmd_topic),
