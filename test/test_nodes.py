@@ -303,3 +303,17 @@ def test_realtime_mode_paces_on_the_wall_clock_and_publishes_clock(graph, ros_co
     sim_time.destroy_node()
     realtime_pace_checks(col, probe, t0, wall, 100, 0.01, rate_factor)     # last: may skip
     probe.close()
+
+
+def test_a_realtime_run_that_falls_behind_says_so(graph, capfd) -> None:
+    """At 200x (50 us of wall time per step, a tenth of one DDS round trip) twelve nodes in one
+    executor cannot keep up: the simulators say how far and how often they fell behind."""
+    nodes, _, ex = graph(duration_s=0.5, mode='realtime', rate_factor=200.0, collect=False)
+    assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
+    sims = [n for n in nodes if isinstance(n, VesselSimNode)]
+    assert sims and all(n.pace is not None and n.pace.behind for n in sims)
+    assert all(n.pace is None for n in nodes if not isinstance(n, VesselSimNode))
+    lead = sims[0]
+    assert lead.pace.steps == 50 and lead.pace.max_lag_s > 0.0
+    err = capfd.readouterr().err
+    assert 'fell behind the wall clock' in err and 'asked 200x' in err

@@ -167,3 +167,22 @@ def test_mean_wrench_is_interval_means_bit_for_bit() -> None:
 def test_the_core_stays_free_of_ros() -> None:
     code = 'import sys, vessel_formation.pairing; assert "rclpy" not in sys.modules'
     subprocess.run([sys.executable, '-c', code], check=True)
+
+
+def test_pace_monitor_says_how_far_and_how_often_a_run_falls_behind() -> None:
+    from vessel_formation.pairing import PaceMonitor
+
+    pace = PaceMonitor(0.01)
+    pace.start(100.0)
+    for k in range(1, 101):                      # on time: each step at its due wall time
+        assert abs(pace.step(100.0 + 0.01 * k, k)) < 1e-9
+    assert not pace.behind and pace.summary(1.0, 1.0, 1.0).startswith('kept real time')
+    slow = PaceMonitor(0.01)
+    slow.start(0.0)
+    for k in range(1, 101):                      # 12.8 s for 10 s: 2.8 ms late per step
+        slow.step(0.0128 * k, k)
+    assert slow.late_steps == 100 - 3 and abs(slow.max_lag_s - 0.28) < 1e-9
+    text = slow.summary(1.0, 1.28, 1.0)
+    assert 'fell behind' in text and '97 of 100 steps' in text and '0.280 s' in text
+    with pytest.raises(ValueError, match='pace_s'):
+        PaceMonitor(0.0)

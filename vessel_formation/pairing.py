@@ -21,7 +21,8 @@ rewound. :meth:`flush` releases whatever waits (the streams went quiet). With ``
 every sample is released on arrival.
 
 :class:`LiveObserver` wraps an observer of the core with a pairing: messages in, stamped
-estimates out, plus the counters a node reports as diagnostics.
+estimates out, plus the counters a node reports as diagnostics. :class:`PaceMonitor` tells
+how far a real-time (wall-clock paced) run falls behind.
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ from vessel_formation.lockstep import stamp_to_s
 from vessel_formation.reestimation import mean_wrench
 
 __all__ = ['DUPLICATE', 'GAP_FACTOR', 'NON_FINITE', 'TOO_OLD', 'LiveObserver',
-           'OdomCommandPairing', 'Paired', 'StreamStats']
+           'OdomCommandPairing', 'PaceMonitor', 'Paired', 'StreamStats']
 
 #: rejection reasons (stable labels: they key the drop counters)
 DUPLICATE = 'duplicate header.stamp'
@@ -271,3 +272,52 @@ class LiveObserver:
             self.last_stamp_ns = s.stamp_ns
         self.estimates += len(out)
         return out
+
+
+class PaceMonitor:
+    """How far a wall-clock paced run (real-time mode) falls behind the wall clock.
+
+    ``pace_s`` is the wall time one step should take. After each step, ``step(wall_s,
+    steps)`` compares the wall time since :meth:`start` with ``steps * pace_s``: the lag
+    [s]; a step more than one pace behind counts as late.
+    """
+
+    def __init__(self, pace_s: float) -> None:
+        if not pace_s > 0:
+            raise ValueError(f'pace_s must be > 0, got {pace_s!r}')
+        self.pace_s = float(pace_s)
+        self.t0: float | None = None
+        self.steps = 0
+        self.late_steps = 0
+        self.lag_s = 0.0
+        self.max_lag_s = 0.0
+
+    def start(self, wall_s: float) -> None:
+        self.t0 = float(wall_s)
+
+    def step(self, wall_s: float, steps: int) -> float:
+        """Record that ``steps`` steps are done at ``wall_s``; returns the lag [s]."""
+        if self.t0 is None:
+            self.start(wall_s)
+        assert self.t0 is not None
+        self.steps = steps
+        self.lag_s = (wall_s - self.t0) - steps * self.pace_s
+        if self.lag_s > self.pace_s:
+            self.late_steps += 1
+        self.max_lag_s = max(self.max_lag_s, self.lag_s)
+        return self.lag_s
+
+    @property
+    def behind(self) -> bool:
+        return self.late_steps > 0
+
+    def summary(self, sim_s: float, wall_s: float, rate_factor: float) -> str:
+        """One line: kept up, or how far and how often the run fell behind."""
+        speed = sim_s / wall_s if wall_s > 0 else float('inf')
+        head = (f'{wall_s:.2f} s of wall time for {sim_s:.2f} s simulated ({speed:.2f}x, '
+                f'asked {rate_factor:g}x)')
+        if not self.behind:
+            return f'kept real time: {head}'
+        return (f'fell behind the wall clock: {self.late_steps} of {self.steps} steps more than '
+                f'one step ({1e3 * self.pace_s:.3g} ms) late, at worst {self.max_lag_s:.3f} s '
+                f'behind; {head}')

@@ -53,6 +53,7 @@ from vessel_formation.lockstep import (Emission, Engine, Key, expected_subscribe
 from vessel_formation.nodes.cdr import (OdometryCodec, Rejected, WrenchCodec, first_non_finite,
                                          frame_problem, odometry_problem, wrench_problem)
 from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
+from vessel_formation.pairing import PaceMonitor
 from vessel_formation.scenario import Scenario, load_scenario
 
 #: Lock-step data QoS: reliable, volatile, keep-last with a deep history. Acknowledgements
@@ -369,10 +370,14 @@ class EngineNode(Node):
         if self.link is not None and self.link.faults.timed:
             self._periodic.append([0.001, 0.0, self._release_due])
             self.create_timer(0.001, self._release_due, clock=self.wall)
+        #: real time: how far the wall-clock steps fall behind (see _tick and _finish)
+        self.pace: PaceMonitor | None = None
         if self.mode == 'realtime' and hasattr(self.engine, 'tick'):
             pace = self.scenario.period_ns / 1e9 / self.rate_factor
+            self.pace = PaceMonitor(pace)
             self._periodic.append([pace, 0.0, self._tick])
             self.create_timer(pace, self._tick, clock=self.wall)
+        self._next_lag_report = 1.0           # [s behind] warn when the lag first exceeds it
         self._startup_timer = self.create_timer(0.01, self._startup_check, clock=self.wall)
         self.create_timer(0.25, self._watchdog, clock=self.wall)
         self.create_timer(1.0, self._publish_diagnostics, clock=self.wall)
@@ -608,6 +613,11 @@ class EngineNode(Node):
                 self.get_logger().info(f'{why}: {self.engine.k} steps in {wall:.2f} s wall '
                                        f'({steps / wall:.0f} steps/s, {1e6 * cpu / steps:.0f} '
                                        'us CPU per step)')
+            if self.pace is not None:
+                sim_s = self.scenario.n_steps * self.scenario.period_ns / 1e9
+                line = self.pace.summary(sim_s, wall, self.rate_factor)
+                (self.get_logger().warning if self.pace.behind
+                 else self.get_logger().info)(line)
         else:
             self.get_logger().error(why)
         self.exit_code = code
@@ -632,6 +642,8 @@ class EngineNode(Node):
         self._ready = True
         self._cpu_ready = time.process_time()
         self._t_ready = self._now()
+        if self.pace is not None:
+            self.pace.start(self._t_ready)
         self._startup_timer.cancel()          # no more wake-ups at 100 Hz once running
         self._periodic = [e for e in self._periodic if e[2] != self._startup_check]
         self._t_progress = self._now()
@@ -639,9 +651,17 @@ class EngineNode(Node):
         self._emit(self.engine.start() + pending)
 
     def _tick(self) -> None:
-        """Real-time mode: the simulator's wall-clock step."""
+        """Real-time mode: the simulator's wall-clock step; says when it falls behind (the
+        lag first past 1 s, 2 s, 4 s, ...)."""
         if self._ready and self.exit_code is None:
             self._emit(self.engine.tick())
+            if self.pace is not None:
+                lag = self.pace.step(self._now(), self.engine.k - 1)   # k = 0 came at start
+                if lag > self._next_lag_report:
+                    self.get_logger().warning(
+                        f'real time: step {self.engine.k} is {lag:.2f} s behind the wall clock '
+                        f'({self.pace.late_steps} of {self.engine.k} steps late so far)')
+                    self._next_lag_report *= 2
 
     def _watchdog(self) -> None:
         if not self._ready or self.exit_code is not None:
@@ -660,7 +680,10 @@ class EngineNode(Node):
             values=[KeyValue(key=k, value=str(v)) for k, v in self.rejected.items()]
             + [KeyValue(key=f'fault {k}', value=str(v))
                for k, v in (self.link.counts.items() if self.link else ())]
-            + [KeyValue(key=k, value=str(v)) for k, v in self.engine.degraded.items()])
+            + [KeyValue(key=k, value=str(v)) for k, v in self.engine.degraded.items()]
+            + ([KeyValue(key='real time: late steps', value=str(self.pace.late_steps)),
+                KeyValue(key='real time: behind [s]', value=f'{self.pace.lag_s:.3f}')]
+               if self.pace is not None else []))
         self.diagnostics.publish(DiagnosticArray(status=[status]))
 
     @property
