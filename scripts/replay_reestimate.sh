@@ -68,12 +68,12 @@ nodes_env "$ROOT"
 
 work="$(mktemp -d "${TMPDIR:-/tmp}/replay_reestimate.XXXXXX")"
 scenario="$work/scenario.yaml"
-plan_args=(--plan-replay "$bag" --scenario-out "$scenario" --observer "$observer")
+plan_args=("$bag" --scenario-out "$scenario" --observer "$observer")
 for p in "${params[@]}"; do plan_args+=(--param "$p"); done
 [[ -n $lag ]] && plan_args+=("$lag")
 [[ -n $standalone ]] && plan_args+=("$standalone")
 plan_args+=("${mapping[@]}")
-if ! planned="$(ros2 run vessel_formation bag_player "${plan_args[@]}")"; then
+if ! planned="$(ros2 run vessel_formation replay_plan "${plan_args[@]}")"; then
   rm -rf "$work"; exit 2
 fi
 mapfile -t plan_lines <<<"$planned"
@@ -103,11 +103,13 @@ if [[ $kind == graph ]]; then
     -p pace_on_estimates:=true -p "mode:=$mode" -p "rate_factor:=$rate_factor"
 else
   for v in "${vessel_list[@]}"; do
-    # the player's /clock drives the node clock; a reorder window of 0.5 s of bag time leaves
-    # room for delivery jitter between the topics (the bag's own stamps are in order)
+    # the player's /clock drives the node clock. Latency does not matter in a replay: a
+    # reorder window of 5 s of bag time and no flush before the end leave room for any
+    # delivery delay between the topics on a loaded machine (the bag's stamps are in order)
     nodes_start "/$v/observer" ros2 run vessel_formation observer --ros-args -r "__ns:=/$v" \
       --params-file "$work/observer_$v.yaml" -p use_sim_time:=true -p announce_ready:=true \
-      -p exit_when_unpublished:=true -p "idle_exit_s:=$timeout" -p reorder_window_s:=0.5
+      -p exit_when_unpublished:=true -p "idle_exit_s:=$timeout" -p reorder_window_s:=5.0 \
+      -p "flush_after_s:=$timeout"
   done
   play_args=(--play "$bag_abs" --rate-factor "$rate_factor" --recording --ready-nodes "$ready")
   for ((i = 0; i < ${#mapping[@]}; i += 2)); do

@@ -13,8 +13,13 @@ from ragged import MODEL, make_ragged
 from vessel_formation.bag import VesselTrack
 from vessel_formation.models import preset
 from vessel_formation.observers import make_observer
-from vessel_formation.pairing import (DUPLICATE, NON_FINITE, TOO_OLD, LiveObserver,
-                                      OdomCommandPairing)
+from vessel_formation.pairing import (
+    DUPLICATE,
+    NON_FINITE,
+    TOO_OLD,
+    LiveObserver,
+    OdomCommandPairing,
+)
 from vessel_formation.reestimation import interval_means, mean_wrench, reestimate_track
 
 
@@ -105,7 +110,7 @@ def test_batches_taken_topic_by_topic_release_after_the_batch() -> None:
     live = LiveObserver(make_observer('tsmo', preset(MODEL)), window_ns=0)
     got: dict[int, np.ndarray] = {}
     edges = np.arange(data.odom_t[0], data.odom_t[-1] + 200_000_000, 200_000_000)
-    for lo, hi in zip(edges[:-1], edges[1:]):      # a 200 ms batch: odometry first
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):      # a 200 ms batch: odometry first
         for k in np.flatnonzero((data.odom_t >= lo) & (data.odom_t < hi)).tolist():
             assert live.add_odom(data.odom_t[k], data.nu[k], release=False) == ([], None)
         for j in np.flatnonzero((data.cmd_t >= lo) & (data.cmd_t < hi)).tolist():
@@ -160,7 +165,7 @@ def test_mean_wrench_is_interval_means_bit_for_bit() -> None:
         ts = np.unique(rng.integers(cs[0], cs[-1] + 10_000_000, size=25)).astype(np.int64)
         want = interval_means(cs, tau, ts)
         got = [mean_wrench(cs.tolist(), [tuple(r) for r in tau.tolist()], int(a), int(b))
-               for a, b in zip(ts[:-1].tolist(), ts[1:].tolist())]
+               for a, b in zip(ts[:-1].tolist(), ts[1:].tolist(), strict=True)]
         np.testing.assert_array_equal(np.array(got), want)
 
 

@@ -55,6 +55,11 @@ def offline(bag: Path, tmp_path: Path, *args: str) -> Any:
     return read_run_bag(out).tracks
 
 
+def estimates(track: Any) -> dict[int, np.ndarray]:
+    """A recorded track's estimates by stamp."""
+    return dict(zip(track.stamps('disturbance_estimate').tolist(), track.tau_hat, strict=True))
+
+
 def check_equal(live: dict[int, np.ndarray], track: Any) -> float:
     """Live estimates, by stamp, against the offline track: every stamp from the first
     command on, the largest difference [N]."""
@@ -71,7 +76,7 @@ def check_equal(live: dict[int, np.ndarray], track: Any) -> float:
 def play_in_process(bag: Path, ros_context: Any, ex: Any, made: list) -> tuple[dict, Any]:
     observer = make_observer_node(context=ros_context, namespace='/boat', parameter_overrides=[
         Parameter('model', value=MODEL), Parameter('use_sim_time', value=True),
-        Parameter('reorder_window_s', value=0.5), Parameter('flush_after_s', value=0.3)])
+        Parameter('reorder_window_s', value=5.0), Parameter('flush_after_s', value=2.0)])
     collector = rclpy.create_node('collector', context=ros_context)
     got: dict[int, np.ndarray] = {}
     sub = collector.create_subscription(
@@ -129,7 +134,7 @@ def test_replay_script_on_a_ragged_bag_records_what_report_reads(
     assert res.returncode == 0, res.stderr[-3000:]
     live = read_run_bag(out).tracks['boat']
     track = offline(ragged, tmp_path, *TOPIC_ARGS, '--model', f'boat={MODEL}')['boat']
-    check_equal(dict(zip(live.stamps('disturbance_estimate').tolist(), live.tau_hat)), track)
+    check_equal(estimates(live), track)
     np.testing.assert_array_equal(live.stamp_ns, track.stamp_ns)        # odometry replayed
     np.testing.assert_array_equal(live.tau_d, track.tau_d)              # and the truth
     capsys.readouterr()
@@ -156,4 +161,4 @@ def test_replay_script_standalone_on_a_project_bag(tmp_path: Path, ros_domain: i
     assert live.keys() == want.keys()
     for vessel, track in want.items():
         est = live[vessel]
-        check_equal(dict(zip(est.stamps('disturbance_estimate').tolist(), est.tau_hat)), track)
+        check_equal(estimates(est), track)

@@ -20,10 +20,10 @@ from rclpy.parameter import Parameter  # noqa: E402
 from vessel_formation.bag import VesselTrack  # noqa: E402
 from vessel_formation.models import preset  # noqa: E402
 from vessel_formation.nodes.base import DATA_QOS, StartupError, decode_wrench  # noqa: E402
-from vessel_formation.nodes.cdr import WrenchCodec  # noqa: E402
 from vessel_formation.nodes.observer import make_observer_node  # noqa: E402
 from vessel_formation.nodes.standalone_observer import StandaloneObserverNode  # noqa: E402
 from vessel_formation.reestimation import reestimate_track  # noqa: E402
+from vessel_formation.wire.cdr import WrenchCodec  # noqa: E402
 
 REMAP = ['--ros-args', '-r', f'odom:={TOPICS["odom"]}',
          '-r', f'control_wrench:={TOPICS["control_wrench"]}']
@@ -148,8 +148,9 @@ def test_parameters_are_declared_with_descriptions(ros_context: Any, executor: A
 
 def test_a_plugin_observer_runs_by_name(ros_context: Any, executor: Any,
                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    import vessel_formation.observers as obs
     from test_observer_plugins import TOY
+
+    import vessel_formation.observers as obs
 
     reg = obs.ObserverRegistry.discover()
     reg.entries['toy'] = obs.RegisteredObserver('toy', 'toys:TOY', 'toy-dist',

@@ -50,9 +50,6 @@ GAP_FACTOR = 1.5
 #: intervals the median (gap detection) and the rates are taken over
 HISTORY = 64
 
-ODOM = 'odom'
-COMMAND = 'control_wrench'
-
 
 class Paired(NamedTuple):
     """One observer sample: nu at ``stamp_ns``, ``tau`` the mean wrench applied over the

@@ -24,19 +24,24 @@ from typing import Any, NamedTuple
 import numpy as np
 import yaml
 
-from vessel_formation.bag import (ODOMETRY, WRENCH_STAMPED, RunBag, read_run_bag, topic,
-                                  topic_plan)
+from vessel_formation.bag import RunBag, read_run_bag, topic_plan
 from vessel_formation.errors import BagError, VesselFormationError
 from vessel_formation.models import PRESETS, VesselModel, model_to_config
 from vessel_formation.observers import GainsFile, gains_to_config
 from vessel_formation.reestimation import plan_reestimation
+from vessel_formation.wire.names import (
+    CONTROL_WRENCH,
+    DISTURBANCE_ESTIMATE,
+    DISTURBANCE_TRUE,
+    ODOM,
+    ROLE_TYPES,
+    topic,
+)
 
 __all__ = ['PLAY_ROLES', 'PlayItem', 'StandaloneReplay', 'play_messages',
            'plan_standalone_replay']
 
-PLAY_ROLES = ('odom', 'control_wrench', 'disturbance_true')
-ROLE_MSGTYPES = {'odom': ODOMETRY, 'control_wrench': WRENCH_STAMPED,
-                 'disturbance_true': WRENCH_STAMPED, 'disturbance_estimate': WRENCH_STAMPED}
+PLAY_ROLES = (ODOM, CONTROL_WRENCH, DISTURBANCE_TRUE)
 
 
 class PlayItem(NamedTuple):
@@ -105,7 +110,7 @@ def estimates_expected(run: RunBag, vessel: str) -> int:
     the first command (the offline path's start, :func:`~vessel_formation.reestimation.
     reestimate_track`)."""
     track = run.tracks[vessel]
-    first = int(track.stamps('control_wrench')[0])
+    first = int(track.stamps(CONTROL_WRENCH)[0])
     return int(track.stamp_ns.size - np.searchsorted(track.stamp_ns, first, side='left'))
 
 
@@ -122,7 +127,7 @@ def plan_standalone_replay(bag: str | os.PathLike[str], work_dir: Path, *,
         if track.tau is None:
             raise BagError(f'{bag}: vessel {vessel} has no control wrench topic (expected '
                            f'/{vessel}/control_wrench, or --topic {vessel}:wrench=TOPIC)')
-        if int(track.stamps('control_wrench')[0]) > int(track.stamp_ns[-1]):
+        if int(track.stamps(CONTROL_WRENCH)[0]) > int(track.stamp_ns[-1]):
             raise BagError(f'{bag}: vessel {vessel}: the first command comes after the last '
                            'odometry sample (nothing to estimate)')
     plan = plan_reestimation(run, method=method, params=params, models=models,
@@ -134,12 +139,10 @@ def plan_standalone_replay(bag: str | os.PathLike[str], work_dir: Path, *,
                            'method': p.method.value, **gains_to_config(p.gains),
                            'lag_compensation': plan.lag_compensation}
         track = run.tracks[vessel]
-        record[topic(vessel, 'odom')] = (ODOMETRY, int(track.stamp_ns.size))
-        record[topic(vessel, 'control_wrench')] = (WRENCH_STAMPED,
-                                                   int(track.stamps('control_wrench').size))
-        if track.tau_d is not None:
-            record[topic(vessel, 'disturbance_true')] = (
-                WRENCH_STAMPED, int(track.stamps('disturbance_true').size))
-        record[topic(vessel, 'disturbance_estimate')] = (WRENCH_STAMPED,
-                                                         estimates_expected(run, vessel))
+        record[topic(vessel, ODOM)] = (ROLE_TYPES[ODOM], int(track.stamp_ns.size))
+        roles = [CONTROL_WRENCH] + ([DISTURBANCE_TRUE] if track.tau_d is not None else [])
+        for role in roles:
+            record[topic(vessel, role)] = (ROLE_TYPES[role], int(track.stamps(role).size))
+        record[topic(vessel, DISTURBANCE_ESTIMATE)] = (ROLE_TYPES[DISTURBANCE_ESTIMATE],
+                                                       estimates_expected(run, vessel))
     return StandaloneReplay(vessels, record, plan.scenario_yaml, plan.warnings)

@@ -16,13 +16,18 @@ from pathlib import Path
 from vessel_formation.analysis import run_report
 from vessel_formation.bag import RunBag, read_run_bag, write_run_bag
 from vessel_formation.cli.common import Progress, parse_params, run_main
-from vessel_formation.cli.report import (check_recorded_settings, check_values,
-                                         print_report)
+from vessel_formation.cli.report import check_recorded_settings, check_values, print_report
 from vessel_formation.errors import BagError, ConfigError
 from vessel_formation.models import PRESETS
 from vessel_formation.observers import read_gains_file
-from vessel_formation.reestimation import (first_nonfinite, parse_models, parse_topics,
-                                           plan_reestimation, reestimate_run)
+from vessel_formation.reestimation import (
+    first_nonfinite,
+    parse_models,
+    parse_topics,
+    plan_reestimation,
+    reestimate_run,
+)
+from vessel_formation.wire.names import topic
 
 READ_ROLES = ('odom', 'control_wrench', 'disturbance_true')
 #: show progress from this many samples (all vessels) on: about 1 minute of 3 vessels at 100 Hz
@@ -84,7 +89,8 @@ def _check_output(src: Path, out: Path, force: bool) -> None:
 
 def _topic_names(run: RunBag, topics: dict[str, dict[str, str]] | None, vessel: str,
                  role: str) -> str:
-    return (topics or {}).get(vessel, {}).get(role, f'/{vessel}/{role}')
+    mapped = (topics or {}).get(vessel, {}).get(role)
+    return mapped if mapped is not None else topic(vessel, role)
 
 
 def _check_inputs(run: RunBag, topics: dict[str, dict[str, str]] | None) -> None:

@@ -29,16 +29,23 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from vessel_formation.errors import VesselFormationError
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, EXIT_TIMEOUT, PlayerStart,
-                                         StartBarrier, StartupError)
+from vessel_formation.nodes.base import (
+    DATA_QOS,
+    EXIT_OK,
+    EXIT_TIMEOUT,
+    PlayerStart,
+    StartBarrier,
+    StartupError,
+    qos_profile,
+)
 from vessel_formation.reestimation import parse_topics
 from vessel_formation.replay import play_messages, play_topics
+from vessel_formation.wire import qos as wire_qos
+from vessel_formation.wire.names import CLOCK_TOPIC, DISTURBANCE_TRUE, ODOM
 
-CLOCK_QOS = QoSProfile(depth=10)
 #: publish for at most this long per wake-up, so the node stays responsive [s]
 SLICE_S = 0.02
 
@@ -65,13 +72,14 @@ class AnyBagPlayerNode(PlayerStart, Node):
         self.publishers_by_topic: dict[str, Any] = {}
         expected: list[tuple[Any, int]] = []
         for out, role in sorted(set(self.sources.values())):
-            cls = Odometry if role == 'odom' else WrenchStamped
+            cls = Odometry if role == ODOM else WrenchStamped
             pub = self.create_publisher(cls, out, DATA_QOS)
             self.publishers_by_topic[out] = pub
-            want = (observers if role != 'disturbance_true' else 0) + int(recording)
+            want = (observers if role != DISTURBANCE_TRUE else 0) + int(recording)
             expected.append((pub, want))
         self._expected = expected
-        self.clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) if clock else None
+        self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, qos_profile(wire_qos.CLOCK))
+                          if clock else None)
         self.barrier = StartBarrier(self, ready_nodes) if ready_nodes else None
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.exit_code: int | None = None

@@ -21,21 +21,17 @@ keep-last 10000, ``nodes.base.DATA_QOS``), so live ``observer`` nodes re-estimat
   subscribers do not connect within ``startup_timeout_s`` or nothing moves (published,
   estimated, acknowledged) for ``ack_timeout_s``; 2 on a bad parameter or bag.
 
-``bag_player --plan-replay BAG --scenario-out FILE [--observer NAME] [--param K=V ...]``
-(no ROS) is the planning step of ``scripts/replay_reestimate.sh``: it checks that the bag can
-be replayed through the node graph, writes the scenario every node of the replay reads (the
-recorded one, observer and gains replaced as ``reestimate`` does) and prints the vessels.
+``bag_player --play BAG [--topic VESSEL:ROLE=TOPIC ...]`` plays any bag as recorded instead
+(:mod:`vessel_formation.nodes.any_bag_player`). The planning step of
+``scripts/replay_reestimate.sh`` is ``replay_plan`` (:mod:`vessel_formation.cli.replay_plan`).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -43,15 +39,30 @@ from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
-from vessel_formation.bag import WORLD_FRAME, WRENCH_FIELDS, base_frame, read_run_bag
+from vessel_formation.bag import read_run_bag
 from vessel_formation.dynamics import yaw_to_quaternion
-from vessel_formation.errors import BagError, VesselFormationError
-from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_TRUE, ODOM
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_BAD_PARAMETER, EXIT_OK, EXIT_TIMEOUT,
-                                         MODES, PlayerStart, StartBarrier, StartupError,
-                                         declare, declare_positive)
-from vessel_formation.nodes.cdr import OdometryCodec, WrenchCodec, stamp_ns
+from vessel_formation.errors import VesselFormationError
+from vessel_formation.nodes.base import (
+    DATA_QOS,
+    EXIT_BAD_PARAMETER,
+    EXIT_OK,
+    EXIT_TIMEOUT,
+    MODES,
+    PlayerStart,
+    StartBarrier,
+    StartupError,
+    declare,
+    declare_positive,
+)
 from vessel_formation.nodes.runner import run_node
+from vessel_formation.wire.cdr import OdometryCodec, WrenchCodec, stamp_ns
+from vessel_formation.wire.names import (
+    CONTROL_WRENCH,
+    DISTURBANCE_TRUE,
+    ODOM,
+    WORLD_FRAME,
+    base_frame,
+)
 
 PLAY_ROLES = (ODOM, CONTROL_WRENCH, DISTURBANCE_TRUE)
 
@@ -69,7 +80,7 @@ class _Stream:
             codec = OdometryCodec(WORLD_FRAME, base_frame(vessel))
             quats = [yaw_to_quaternion(psi) for psi in eta[:, 2].tolist()]
             rows = [(x, y, qz, qw, u, v, r) for (x, y), (qz, qw), (u, v, r)
-                    in zip(eta[:, :2].tolist(), quats, values.tolist())]
+                    in zip(eta[:, :2].tolist(), quats, values.tolist(), strict=True)]
             self.encode = lambda k: codec.encode(self.stamps[k], *rows[k])
             msg_type: type = Odometry
         else:
@@ -152,7 +163,7 @@ class BagPlayerNode(PlayerStart, Node):
         which = np.concatenate([np.full(len(s.stamps), i) for i, s in enumerate(self.streams)])
         row = np.concatenate([np.arange(len(s.stamps)) for s in self.streams])
         order = np.lexsort((which, stamps))
-        self._items = list(zip(which[order].tolist(), row[order].tolist()))
+        self._items = list(zip(which[order].tolist(), row[order].tolist(), strict=True))
         self._due = ((stamps[order] - stamps[order][0]) / 1e9).tolist()   # [s from first]
         self._steps = np.unique(stamps)                 # the distinct stamps, in order
         item_step = np.searchsorted(self._steps, stamps[order])
@@ -287,118 +298,6 @@ class BagPlayerNode(PlayerStart, Node):
         return wait
 
 
-# ---------------------------------------------------------------------------- replay plan
-
-def plan_replay(bag: Path, scenario_out: Path, *, observer: str | None,
-                params: dict[str, Any], lag_compensation: bool | None) -> list[str]:
-    """Check that ``bag`` can be replayed through the node graph, write the replay's scenario
-    file, and return the vessels. Raises BagError/ConfigError naming the bag and topic."""
-    from vessel_formation.reestimation import plan_reestimation
-    from vessel_formation.scenario import scenario_from_yaml
-
-    run = read_run_bag(bag, roles=PLAY_ROLES)
-    if not run.scenario_yaml:
-        raise BagError(f'{bag}: records no scenario; the node graph needs one (use '
-                       '`reestimate --model ...` for such bags)')
-    plan = plan_reestimation(run, method=observer, params=params,
-                             lag_compensation=lag_compensation)
-    try:
-        scenario = scenario_from_yaml(plan.scenario_yaml, source=f'{bag} (recorded scenario)')
-    except VesselFormationError as err:
-        raise BagError(f'{bag}: its recorded scenario is not a complete scenario file ({err});'
-                       ' use `reestimate` for it') from err
-    grid = np.arange(scenario.n_steps + 1, dtype=np.int64) * scenario.period_ns
-    for vessel, track in run.tracks.items():
-        if vessel not in scenario.vessels:
-            raise BagError(f'{bag}: vessel {vessel} is not in the recorded scenario')
-        for role in PLAY_ROLES:
-            attr = 'nu' if role == ODOM else WRENCH_FIELDS[role]
-            if getattr(track, attr) is None:
-                raise BagError(f'{bag}: topic /{vessel}/{role} is missing; the replay records '
-                               'every scenario topic (use `reestimate` for this bag)')
-            if not np.array_equal(track.stamps(role), grid):
-                raise BagError(f'{bag}: topic /{vessel}/{role}: stamps are not the scenario\'s '
-                               f'grid (k x {scenario.period_ns} ns, k = 0..{scenario.n_steps})'
-                               '; use `reestimate` for this bag')
-    missing = [v for v in scenario.vessels if v not in run.tracks]
-    if missing:
-        raise BagError(f'{bag}: the recorded scenario has vessels without odometry in the bag: '
-                       f'{missing}')
-    scenario_out.write_text(plan.scenario_yaml, encoding='utf-8')
-    for warning in plan.warnings:
-        print(f'warning: {warning}', file=sys.stderr)
-    return list(run.tracks)
-
-
-def write_standalone_plan(bag: Path, work_dir: Path, **options: Any) -> list[str]:
-    """Plan a replay of ``bag`` through standalone observers
-    (:func:`vessel_formation.replay.plan_standalone_replay`): writes ``record.yaml`` (the
-    recorder's plan) and one params file ``observer_<vessel>.yaml`` per vessel into
-    ``work_dir``; returns the vessels."""
-    from vessel_formation.replay import plan_standalone_replay
-
-    plan = plan_standalone_replay(bag, work_dir, **options)
-    record = {'description': plan.description,
-              'topics': {t: {'type': msgtype, 'count': n}
-                         for t, (msgtype, n) in plan.record.items()}}
-    (work_dir / RECORD_PLAN).write_text(yaml.safe_dump(record, sort_keys=False),
-                                        encoding='utf-8')
-    for vessel, params in plan.vessels.items():
-        text = yaml.safe_dump({f'/{vessel}/observer': {'ros__parameters': params}},
-                              sort_keys=False)
-        (work_dir / f'observer_{vessel}.yaml').write_text(text, encoding='utf-8')
-    for warning in plan.warnings:
-        print(f'warning: {warning}', file=sys.stderr)
-    return list(plan.vessels)
-
-
-#: the recorder's plan of a standalone replay (see :func:`write_standalone_plan`)
-RECORD_PLAN = 'record.yaml'
-
-
-def _plan_main(argv: list[str]) -> int:
-    from vessel_formation.cli.common import parse_params
-    from vessel_formation.reestimation import parse_models, parse_topics
-
-    p = argparse.ArgumentParser(prog='ros2 run vessel_formation bag_player --plan-replay',
-                                description='Plan a replay of BAG through live observer '
-                                            'nodes (scripts/replay_reestimate.sh). Prints the '
-                                            'kind of replay (graph: the project\'s node '
-                                            'graph; standalone: standalone observers) and '
-                                            'the vessels, one a line.')
-    p.add_argument('--plan-replay', dest='bag', type=Path, required=True, metavar='BAG')
-    p.add_argument('--scenario-out', type=Path, required=True,
-                   help='scenario file to write for the replay nodes (graph); the standalone '
-                        'plan files go into its directory')
-    p.add_argument('--observer', metavar='NAME')
-    p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE')
-    p.add_argument('--model', action='append', default=[], metavar='VESSEL=PRESET|FILE')
-    p.add_argument('--topic', action='append', default=[], metavar='VESSEL:ROLE=TOPIC')
-    p.add_argument('--standalone', action='store_true',
-                   help='standalone observers even for a bag the graph could replay')
-    p.add_argument('--no-lag-compensation', dest='lag_compensation', action='store_false',
-                   default=None)
-    args = p.parse_args(argv)
-    params = parse_params(args.param, p)
-    mapped = bool(args.model or args.topic or args.standalone)
-    if not mapped:
-        try:
-            vessels = plan_replay(args.bag, args.scenario_out, observer=args.observer,
-                                  params=params, lag_compensation=args.lag_compensation)
-            print('\n'.join(['graph', *vessels]))
-            return 0
-        except BagError as err:          # not the graph's kind of bag: standalone observers
-            graph_error = err
-    vessels = write_standalone_plan(args.bag, args.scenario_out.parent,
-                                    topics=parse_topics(args.topic),
-                                    models=parse_models(args.model), method=args.observer,
-                                    params=params, lag_compensation=args.lag_compensation)
-    if not mapped:
-        print(f'note: {graph_error}; replaying through standalone observers', file=sys.stderr)
-    print('\n'.join(['standalone', *vessels]))
-    return 0
-
-
 def main(args: Any = None) -> int:
     argv = sys.argv[1:] if args is None else list(args)
     own = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
@@ -407,10 +306,6 @@ def main(args: Any = None) -> int:
         print('Run: ros2 run vessel_formation bag_player --ros-args -p bag:=BAG [-p NAME:=VALUE]'
               ' (parameters above)')
         return 0
-    if '--plan-replay' in argv:
-        from vessel_formation.cli.common import run_main
-
-        return run_main(_plan_main, argv)
     if '--play' in own:
         from vessel_formation.nodes.any_bag_player import node_factory
 

@@ -22,22 +22,38 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.graph import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, ODOM
 from vessel_formation.models import PRESETS
-from vessel_formation.nodes.base import (DATA_QOS, EXIT_OK, StartBarrier, StartupError,
-                                         declare, decode_odometry, decode_wrench,
-                                         endpoint_gaps)
-from vessel_formation.nodes.cdr import OdometryCodec, Rejected, WrenchCodec
-from vessel_formation.observers import (gain_info, gains_class, gains_from_config,
-                                        gains_to_config, make_observer, observer_names,
-                                        parse_method, read_gains_file)
+from vessel_formation.nodes.base import (
+    ACK_TIMEOUT_S,
+    DATA_QOS,
+    EXIT_OK,
+    StartBarrier,
+    StartupError,
+    declare,
+    decode_odometry,
+    decode_wrench,
+    endpoint_gaps,
+)
+from vessel_formation.observers import (
+    gain_info,
+    gains_class,
+    gains_from_config,
+    gains_to_config,
+    make_observer,
+    observer_names,
+    parse_method,
+    read_gains_file,
+)
 from vessel_formation.pairing import LiveObserver
 from vessel_formation.reestimation import model_from_arg
+from vessel_formation.wire.cdr import OdometryCodec, Rejected, WrenchCodec
+from vessel_formation.wire.names import CONTROL_WRENCH, DISTURBANCE_ESTIMATE, ODOM
 
 NODE_NAME = 'observer'
 #: reliable inputs (what a recorder or the bag player offers; nothing lost on a replay) or
@@ -46,6 +62,8 @@ RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE,
                'best_effort': ReliabilityPolicy.BEST_EFFORT}
 #: the node's periodic checks (diagnostics, timeouts) run at least this often [s, wall]
 CHECK_PERIOD_S = 0.05
+#: exit_when_unpublished: the odometry publisher gone and nothing taken for this long [s, wall]
+EXIT_QUIET_S = 0.3
 
 
 def input_qos(reliability: str) -> QoSProfile:
@@ -310,12 +328,20 @@ class StandaloneObserverNode(Node):
             return
         if self.idle_exit_s > 0 and quiet >= self.idle_exit_s:
             self._exit(f'no input for {self.idle_exit_s:g} s')
-        elif (self.exit_when_unpublished and quiet >= self.flush_after_s
+        elif (self.exit_when_unpublished and quiet >= EXIT_QUIET_S
               and self.odom_sub.get_publisher_count() == 0):
             self._exit(f'{self.odom_topic} has no publisher any more')
 
     def _exit(self, why: str) -> None:
+        """Estimate what waits, stay until every subscriber has every estimate (exiting
+        earlier would lose them), exit 0."""
         self._publish(self.live.flush())
+        deadline = self._now() + ACK_TIMEOUT_S
+        while not self.est_pub.wait_for_all_acked(Duration(seconds=0.1)):
+            if self._now() > deadline or not self.context.ok():
+                self.get_logger().warning(f'{self.est_pub.topic_name}: not every subscriber '
+                                          f'acknowledged within {ACK_TIMEOUT_S:g} s')
+                break
         self.get_logger().info(f'{why}: {self.published} estimates published; exiting '
                                f'({self.cpu_per_odometry_us():.0f} us CPU per odometry '
                                'message)')
