@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-from vessel_formation.errors import ConfigError, ObserverFailure
+from vessel_formation.errors import ConfigError
 from vessel_formation.lockstep import ObserverEngine
 from vessel_formation.nodes.base import (
     LEAN_NODE_KWARGS,
@@ -30,9 +30,6 @@ from vessel_formation.observers import (
     read_gains_file,
 )
 from vessel_formation.scenario import Scenario
-
-#: exit status of an observer node whose (plugin) observer failed during the run
-EXIT_OBSERVER_FAILED = 2
 
 
 class ObserverNode(EngineNode):
@@ -96,11 +93,7 @@ def make_observer_node(**kwargs: Any) -> Any:
 
 
 def main(args: Any = None) -> int:
-    try:
-        return run_node(make_observer_node, args)
-    except ObserverFailure as err:          # a plugin raised or returned NaN: stop, say why
-        print(f'error: observer stopped: {err}', file=sys.stderr)
-        return EXIT_OBSERVER_FAILED
+    return run_node(make_observer_node, args)
 
 
 if __name__ == '__main__':
