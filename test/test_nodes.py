@@ -46,7 +46,7 @@ assert set(NODE_CLASSES) == set(ENGINES)
 class Collector:
     """A plain node recording every scenario topic it hears (stands in for the recorder)."""
 
-    def __init__(self, ctx: Any, vessels: list[str]) -> None:
+    def __init__(self, ctx: Any, vessels: list[str], realtime: bool = False) -> None:
         self.node = rclpy.create_node('collector', context=ctx)
         self.got: dict[tuple[str, str], dict[int, Any]] = {}
         #: steady wall time [s] each sample arrived, by stamp
@@ -54,7 +54,9 @@ class Collector:
         self.subs = []
         for v in vessels:
             self._sub(v, ODOM, Odometry, decode_odometry)
-            for role in ('control_wrench', 'disturbance_true', 'disturbance_estimate'):
+            # in real time the simulators also publish the wrench they applied
+            for role in ('control_wrench', 'disturbance_true', 'disturbance_estimate',
+                         *(('applied_wrench',) if realtime else ())):
                 self._sub(v, role, WrenchStamped, decode_wrench)
         # like the recorder: join the run's start barrier once every topic is matched
         self.barrier = StartBarrier(self.node, 0)
@@ -95,7 +97,8 @@ def graph(ros_context: Any):
 
     def build(scenario_file: Path = PAPER, collect: bool = True, **params: Any):
         nodes = make_nodes(ros_context, scenario_file, recording=collect, **params)
-        collector = Collector(ros_context, list(load_scenario(scenario_file).vessels)) \
+        collector = Collector(ros_context, list(load_scenario(scenario_file).vessels),
+                              realtime=params.get('mode') == 'realtime') \
             if collect else None
         for n in nodes + ([collector.node] if collector else []):
             executor.add_node(n)

@@ -191,3 +191,45 @@ def test_pace_monitor_says_how_far_and_how_often_a_run_falls_behind() -> None:
     assert 'fell behind' in text and '97 of 100 steps' in text and '0.280 s' in text
     with pytest.raises(ValueError, match='pace_s'):
         PaceMonitor(0.0)
+
+
+def test_realtime_observer_engine_takes_the_applied_wrench_and_its_mean_over_a_gap() -> None:
+    """The project's graph in real time: the observer takes what the simulator applied
+    (applied_wrench stamped t_k-1, sent with the odometry of t_k); when odometry is lost, the
+    mean of the applied wrenches over the longer step."""
+    from pathlib import Path
+
+    from vessel_formation.lockstep import ObserverEngine
+    from vessel_formation.scenario import load_scenario
+    from vessel_formation.wire.names import APPLIED_WRENCH, ODOM, Key
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / 'config'
+                             / 'paper_formation.yaml').with_overrides(duration_s=1.0)
+    engine = ObserverEngine(scenario, 'vessel_2', realtime=True)
+    assert engine.wrench_key == Key('vessel_2', APPLIED_WRENCH)
+    assert ObserverEngine(scenario, 'vessel_2').wrench_key.role == 'control_wrench'
+    period = scenario.period_ns
+    rng = np.random.default_rng(5)
+    nu, tau = rng.normal(size=(12, 3)) * 0.01, rng.normal(size=(12, 3))
+    lost = {4, 5}
+    got = {}
+    for k in range(12):
+        if k > 0:
+            assert engine.on_input(Key('vessel_2', APPLIED_WRENCH), (k - 1) * period,
+                                   tau[k - 1])[1] is None
+        if k not in lost:
+            out, reason = engine.on_input(Key('vessel_2', ODOM), k * period,
+                                          (np.zeros(3), nu[k]))
+            assert reason is None
+            got.update({e.stamp_ns: e.value for e in out})
+    spec = scenario.vessels['vessel_2']
+    ref = make_observer(spec.observer, spec.model, spec.gains,
+                        lag_compensation=scenario.lag_compensation)
+    want = {0: ref.update(0.0, nu[0], np.zeros(3))}
+    prev = 0
+    for k in [k for k in range(1, 12) if k not in lost]:
+        want[k * period] = ref.update(k * period / 1e9, nu[k], tau[prev:k].mean(axis=0))
+        prev = k
+    assert sorted(got) == sorted(want)
+    for s, value in want.items():
+        np.testing.assert_allclose(got[s], value, rtol=0, atol=1e-12)

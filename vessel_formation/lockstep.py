@@ -129,6 +129,11 @@ class Inbox:
         self.rejected[reason] += 1
         return reason
 
+    def series(self) -> tuple[list[int], list[Any]]:
+        """The stored samples in stamp order: (stamps, values)."""
+        stamps = sorted(self._items)
+        return stamps, [self._items[s] for s in stamps]
+
     def has(self, stamp_ns: int) -> bool:
         return stamp_ns in self._items
 
@@ -317,6 +322,9 @@ class SimEngine(Engine):
         self._k_ctrl, self._k_dist = Key(vessel, CONTROL_WRENCH), Key(vessel, self._dist_role)
         self._k_odom, self._k_true = Key(vessel, ODOM), Key(vessel, DISTURBANCE_TRUE)
         self._k_applied = Key(vessel, APPLIED_WRENCH)
+        #: publish the wrench applied over [t_k, t_k+1) stamped t_k: with thrusters (what they
+        #: produce), and in real time (the command held, which the observer cannot know)
+        self.publish_applied = self.thrusters is not None or realtime
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
@@ -329,7 +337,7 @@ class SimEngine(Engine):
         keys = [Key(self.vessel, ODOM)]
         if self.at_sea:
             keys.append(Key(self.vessel, DISTURBANCE_TRUE))
-        if self.thrusters is not None:
+        if self.publish_applied:
             keys.append(Key(self.vessel, APPLIED_WRENCH))
         return keys
 
@@ -372,6 +380,7 @@ class SimEngine(Engine):
                 tau, d0, d1 = ctrl.get(s0), dist.get(s0), dist.get(s1)
             if self.thrusters is not None:
                 tau, _ = self.thrusters.step(tau)
+            if self.publish_applied:
                 out.append(Emission(self._k_applied, s0, tau))
             t0 = stamp_to_s(s0)
             self.sim.advance(t0, stamp_to_s(s1) - t0, tau, d0, d1)
@@ -449,7 +458,11 @@ class InjectorEngine(Engine):
 
 class ObserverEngine(Engine):
     """Disturbance observer: estimate at t_k from odometry at t_k and the command stamped
-    t_k-1 (the wrench applied over (t_k-1, t_k])."""
+    t_k-1 (the wrench applied over (t_k-1, t_k]). In real time it takes the wrench the
+    simulator reports it applied (``applied_wrench``, stamped t_k-1, published with the
+    odometry of t_k) and, over a gap in the odometry, the mean of those since its last sample
+    (:func:`vessel_formation.reestimation.mean_wrench`, as the standalone observer pairs
+    held commands)."""
 
     role = 'observer'
 
@@ -457,10 +470,14 @@ class ObserverEngine(Engine):
         spec = scenario.vessels[vessel]
         self.observer = make_observer(spec.observer, spec.model, spec.gains,
                                       lag_compensation=scenario.lag_compensation)
-        #: the wrench the observer assumes: commanded, or applied (actuators.observer_input)
-        self.wrench_key = Key(vessel, APPLIED_WRENCH if scenario.observer_uses_applied(vessel)
+        #: the wrench the observer takes: commanded, or applied (actuators.observer_input; and
+        #: in real time, where only the simulator knows which command it held)
+        self.wrench_key = Key(vessel, APPLIED_WRENCH
+                              if scenario.observer_uses_applied(vessel) or realtime
                               else CONTROL_WRENCH)
         self._k_odom, self._k_out = Key(vessel, ODOM), Key(vessel, DISTURBANCE_ESTIMATE)
+        #: real time: stamp of the last sample the observer took (a gap spans several steps)
+        self._t_last: int | None = None
         super().__init__(scenario, vessel, realtime=realtime)
 
     def input_keys(self) -> list[Key]:
@@ -471,7 +488,7 @@ class ObserverEngine(Engine):
 
     def needed(self, k: int) -> list[tuple[Key, int]]:
         need = [(self._k_odom, k * self._period)]
-        if k > 0 and not self.realtime:
+        if k > 0:
             need.append((self.wrench_key, (k - 1) * self._period))
         return need
 
@@ -479,12 +496,18 @@ class ObserverEngine(Engine):
         s = k * self._period
         _, nu = self.inboxes[self._k_odom].get(s)
         ctrl = self.inboxes[self.wrench_key]
-        if k == 0:
-            tau = np.zeros(3)
-        elif self.realtime:                    # the command in force: zero-order hold
-            tau = self.applied_command(ctrl, (k - 1) * self._period)
+        if k == 0 or (self.realtime and self._t_last is None):
+            tau = np.zeros(3)                  # the first sample (its wrench is not used)
+        elif self.realtime:
+            # the mean of the wrench the simulator applied since the last sample taken (over
+            # a gap in the odometry, several steps), as the live pairing computes it
+            from vessel_formation.reestimation import mean_wrench
+
+            stamps, values = ctrl.series()
+            tau = mean_wrench(stamps, values, self._t_last, s)
         else:
             tau = ctrl.get((k - 1) * self._period)
+        self._t_last = s
         return [Emission(self._k_out, s, self.observer.update(stamp_to_s(s), nu, tau))]
 
 
@@ -557,11 +580,15 @@ ENGINES: dict[str, type[Engine]] = {
 }
 
 
-def scenario_engines(scenario: Scenario) -> list[Engine]:
-    """Every engine of a scenario, vessel by vessel, in role order."""
-    return [cls(scenario, v) for v in scenario.vessels for cls in ENGINES.values()]
+def scenario_engines(scenario: Scenario, *, realtime: bool = False) -> list[Engine]:
+    """Every engine of a scenario, vessel by vessel, in role order (of a real-time run with
+    ``realtime``: its simulators publish and its observers take the applied wrench)."""
+    return [cls(scenario, v, realtime=realtime) for v in scenario.vessels
+            for cls in ENGINES.values()]
 
 
-def expected_subscribers(scenario: Scenario, key: Key, *, recording: bool) -> int:
+def expected_subscribers(scenario: Scenario, key: Key, *, recording: bool,
+                         realtime: bool = False) -> int:
     """How many graph nodes subscribe to ``key`` (plus the recorder when recording)."""
-    return int(recording) + sum(key in e.inboxes for e in scenario_engines(scenario))
+    return int(recording) + sum(key in e.inboxes
+                                for e in scenario_engines(scenario, realtime=realtime))

@@ -386,14 +386,17 @@ class EngineNode(Node):
         out = self.engine.output_key()
         self._encode, msg_type = self._encoder(out)
         self.publisher = self.create_publisher(msg_type, out.topic, DATA_QOS)
-        self._expected = expected_subscribers(self.scenario, out, recording=self.recording)
+        realtime = self.mode == 'realtime'
+        self._expected = expected_subscribers(self.scenario, out, recording=self.recording,
+                                              realtime=realtime)
         #: further outputs, no faults on them
         self.extra: dict[Key, tuple[Any, Callable[[Emission], bytes], int]] = {}
         for key in self.engine.output_keys()[1:]:
             encode, extra_type = self._encoder(key)
             self.extra[key] = (self.create_publisher(extra_type, key.topic, DATA_QOS), encode,
                                expected_subscribers(self.scenario, key,
-                                                    recording=self.recording))
+                                                    recording=self.recording,
+                                                    realtime=realtime))
         #: in-process subscribers of the output (:func:`link_in_process`): called with every
         #: payload published on DDS, in the order published
         self.local_listeners: list[Callable[[bytes], None]] = []
@@ -418,7 +421,8 @@ class EngineNode(Node):
     def _make_inputs(self, batch_ms: float) -> None:
         """A raw subscription per input stream; nodes off the loop's critical path batch."""
         out = self.engine.output_key()
-        leaf = expected_subscribers(self.scenario, out, recording=False) == 0
+        leaf = expected_subscribers(self.scenario, out, recording=False,
+                                    realtime=self.mode == 'realtime') == 0
         ahead = getattr(self.engine, 'window', 0) > 0     # the injector runs a window ahead
         self.batch_s = batch_ms / 1000.0 if (leaf or ahead) else 0.0
         self.inputs = []
@@ -708,14 +712,15 @@ class EngineNode(Node):
         """Real-time mode: the simulator's wall-clock step; says when it falls behind (the
         lag first past 1 s, 2 s, 4 s, ...)."""
         if self._ready and self.exit_code is None:
-            self._emit(self.engine.tick())
-            if self.pace is not None:
+            out = self.engine.tick()
+            if self.pace is not None:        # before _emit: the last step ends the run
                 lag = self.pace.step(self._now(), self.engine.k - 1)   # k = 0 came at start
                 if lag > self._next_lag_report:
                     self.get_logger().warning(
                         f'real time: step {self.engine.k} is {lag:.2f} s behind the wall clock '
                         f'({self.pace.late_steps} of {self.engine.k} steps late so far)')
                     self._next_lag_report *= 2
+            self._emit(out)
 
     def _watchdog(self) -> None:
         if not self._ready or self.exit_code is not None:

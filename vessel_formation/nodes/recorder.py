@@ -48,9 +48,10 @@ from vessel_formation.wire.names import ODOM, ODOMETRY, SCENARIO_TOPIC, STRING, 
 from vessel_formation.wire.qos import QosPreset
 
 
-def scenario_keys(scenario: Any) -> list[Key]:
+def scenario_keys(scenario: Any, *, realtime: bool = False) -> list[Key]:
     """Every stream the graph publishes: each engine's output, vessel by vessel."""
-    return [key for e in scenario_engines(scenario) for key in e.output_keys()]
+    return [key for e in scenario_engines(scenario, realtime=realtime)
+            for key in e.output_keys()]
 
 
 #: how long [s, simulated] a message waits for older, late ones before it is written
@@ -147,7 +148,8 @@ class RecorderNode(Node):
             except ConfigError as err:
                 raise StartupError(f'parameter scenario_file: {err}') from err
             topics = {key.topic: (ODOMETRY if key.role == ODOM else WRENCH_STAMPED,
-                                  scenario.n_steps + 1) for key in scenario_keys(scenario)}
+                                  scenario.n_steps + 1)
+                      for key in scenario_keys(scenario, realtime=self.realtime)}
             text = scenario.to_yaml()
             self.final_stamp = scenario.n_steps * scenario.period_ns
             self.n_vessels = len(scenario.vessels)
