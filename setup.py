@@ -19,6 +19,7 @@ EXECUTABLES = {
     'reestimate': 'vessel_formation.cli.reestimate:main',
     'bag_repair': 'vessel_formation.cli.bag_repair:main',
     'bag_player': 'vessel_formation.nodes.bag_player:main',
+    'replay_plan': 'vessel_formation.cli.replay_plan:main',
     'bench': 'vessel_formation.cli.bench:main',
     'sea_bench': 'vessel_formation.cli.sea_bench:main',
     'generate': 'vessel_formation.cli.generate:main',

@@ -822,7 +822,8 @@ def every_reader_refuses(bag: Path, needle: str, capsys, tmp_path: Path,
                          ros_context: Any | None = None) -> None:
     """read_run_bag, report, reestimate and bag_player (both its planner and its node) give
     one clear error naming the bag; nothing is written."""
-    from vessel_formation.nodes.bag_player import BagPlayerNode, plan_replay
+    from vessel_formation.cli.replay_plan import plan_replay
+    from vessel_formation.nodes.bag_player import BagPlayerNode
     from vessel_formation.nodes.base import StartupError
 
     with pytest.raises(BagError) as info:

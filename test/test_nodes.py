@@ -46,7 +46,7 @@ assert set(NODE_CLASSES) == set(ENGINES)
 class Collector:
     """A plain node recording every scenario topic it hears (stands in for the recorder)."""
 
-    def __init__(self, ctx: Any, vessels: list[str]) -> None:
+    def __init__(self, ctx: Any, vessels: list[str], realtime: bool = False) -> None:
         self.node = rclpy.create_node('collector', context=ctx)
         self.got: dict[tuple[str, str], dict[int, Any]] = {}
         #: steady wall time [s] each sample arrived, by stamp
@@ -54,7 +54,9 @@ class Collector:
         self.subs = []
         for v in vessels:
             self._sub(v, ODOM, Odometry, decode_odometry)
-            for role in ('control_wrench', 'disturbance_true', 'disturbance_estimate'):
+            # in real time the simulators also publish the wrench they applied
+            for role in ('control_wrench', 'disturbance_true', 'disturbance_estimate',
+                         *(('applied_wrench',) if realtime else ())):
                 self._sub(v, role, WrenchStamped, decode_wrench)
         # like the recorder: join the run's start barrier once every topic is matched
         self.barrier = StartBarrier(self.node, 0)
@@ -95,7 +97,8 @@ def graph(ros_context: Any):
 
     def build(scenario_file: Path = PAPER, collect: bool = True, **params: Any):
         nodes = make_nodes(ros_context, scenario_file, recording=collect, **params)
-        collector = Collector(ros_context, list(load_scenario(scenario_file).vessels)) \
+        collector = Collector(ros_context, list(load_scenario(scenario_file).vessels),
+                              realtime=params.get('mode') == 'realtime') \
             if collect else None
         for n in nodes + ([collector.node] if collector else []):
             executor.add_node(n)
@@ -309,3 +312,17 @@ def test_realtime_mode_paces_on_the_wall_clock_and_publishes_clock(graph, ros_co
     sim_time.destroy_node()
     realtime_pace_checks(col, probe, t0, wall, 100, 0.01, rate_factor)     # last: may skip
     probe.close()
+
+
+def test_a_realtime_run_that_falls_behind_says_so(graph, capfd) -> None:
+    """At 200x (50 us of wall time per step, a tenth of one DDS round trip) twelve nodes in one
+    executor cannot keep up: the simulators say how far and how often they fell behind."""
+    nodes, _, ex = graph(duration_s=0.5, mode='realtime', rate_factor=200.0, collect=False)
+    assert spin_until(ex, lambda: all(n.finished for n in nodes), 60.0)
+    sims = [n for n in nodes if isinstance(n, VesselSimNode)]
+    assert sims and all(n.pace is not None and n.pace.behind for n in sims)
+    assert all(n.pace is None for n in nodes if not isinstance(n, VesselSimNode))
+    lead = sims[0]
+    assert lead.pace.steps == 50 and lead.pace.max_lag_s > 0.0
+    err = capfd.readouterr().err
+    assert 'fell behind the wall clock' in err and 'asked 200x' in err

@@ -19,8 +19,10 @@ records; :func:`reestimate_run` produces the output tracks.
 """
 from __future__ import annotations
 
+import bisect
 import copy
-from collections.abc import Callable, Mapping
+import re
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -44,14 +46,46 @@ from vessel_formation.observers import (
 )
 from vessel_formation.scenario import Scenario, scenario_from_config
 
-__all__ = ['REESTIMATE_KEY', 'ReestimationPlan', 'VesselPlan', 'first_nonfinite',
-           'interval_means', 'mean_wrench', 'model_from_arg', 'plan_reestimation',
+__all__ = ['REESTIMATE_KEY', 'TOPIC_ROLES', 'ReestimationPlan', 'VesselPlan', 'first_nonfinite',
+           'interval_means', 'mean_wrench', 'model_from_arg', 'parse_models', 'parse_topics',
+           'plan_reestimation',
            'reestimate_run', 'reestimate_track']
 
 #: top-level key of the description recorded in re-estimated bags that had no full scenario
 REESTIMATE_KEY = 'reestimate'
 
 Progress = Callable[[int, int], None]
+
+
+#: ``--topic VESSEL:ROLE=TOPIC`` role names (short forms of the issue, and the bag roles)
+TOPIC_ROLES = {'odom': 'odom', 'wrench': 'control_wrench', 'control_wrench': 'control_wrench',
+               'truth': 'disturbance_true', 'disturbance_true': 'disturbance_true'}
+_VESSEL_RE = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+
+
+def parse_topics(items: Sequence[str]) -> dict[str, dict[str, str]] | None:
+    """``VESSEL:ROLE=TOPIC`` items -> ``{vessel: {role: topic}}`` (None if none given)."""
+    if not items:
+        return None
+    out: dict[str, dict[str, str]] = {}
+    for item in items:
+        head, sep, name = item.partition('=')
+        vessel, colon, role = head.partition(':')
+        if not sep or not colon or not vessel or not role or not name:
+            raise ConfigError('--topic', 'expected VESSEL:ROLE=TOPIC', value=item)
+        if not _VESSEL_RE.fullmatch(vessel):
+            raise ConfigError(f'--topic {vessel}:{role}', 'vessel names must match '
+                              '[A-Za-z][A-Za-z0-9_]* (they name the output topics)',
+                              value=vessel)
+        if role not in TOPIC_ROLES:
+            raise ConfigError(f'--topic {vessel}:{role}', 'unknown role; expected one of '
+                              'odom, wrench, truth', value=role)
+        if not name.startswith('/'):
+            raise ConfigError(f'--topic {vessel}:{role}', 'must be an absolute topic name',
+                              value=name)
+        out.setdefault(vessel, {})[TOPIC_ROLES[role]] = name
+    return out
+
 
 
 # ---------------------------------------------------------------------------- wrench means
@@ -100,16 +134,30 @@ def interval_means(ctrl_stamps_ns: np.ndarray, tau: np.ndarray,
     return out
 
 
-def mean_wrench(ctrl_stamps_ns: np.ndarray, tau: np.ndarray, t0_ns: int,
+def mean_wrench(ctrl_stamps_ns: Sequence[int] | np.ndarray, tau: Any, t0_ns: int,
                 t1_ns: int) -> np.ndarray:
     """Mean of the zero-order-held command series over (t0, t1] [N, N, N m].
 
-    The command stamped t_j applies from t_j until the next stamp. Exact: one command
-    covering the interval is returned as is (see :func:`interval_means`).
+    The command stamped t_j applies from t_j until the next stamp; ``ctrl_stamps_ns`` must
+    be strictly increasing (not checked here) and ``tau`` has one row of 3 per stamp. The
+    arithmetic of :func:`interval_means`, bit for bit (tested): one command covering the
+    interval is returned as is (found without numpy: the live observer's per-sample path,
+    :mod:`vessel_formation.pairing`, mostly takes this branch); otherwise
+    :func:`interval_means` integrates the commands acting in the interval.
     """
     if not t1_ns > t0_ns:
         raise ValueError(f'empty interval ({t0_ns}, {t1_ns}] ns')
-    return interval_means(ctrl_stamps_ns, tau, np.array([t0_ns, t1_ns]))[0]
+    cs = ctrl_stamps_ns.tolist() if isinstance(ctrl_stamps_ns, np.ndarray) else ctrl_stamps_ns
+    t0, t1 = int(t0_ns), int(t1_ns)
+    j0 = bisect.bisect_right(cs, t0) - 1              # the command in force at t0
+    if j0 < 0:
+        raise ValueError(f'the interval from {t0} ns starts before the first command'
+                         + (f' ({int(cs[0])} ns)' if len(cs) else ' (there is none)'))
+    j1 = bisect.bisect_left(cs, t1)                   # commands j0 .. j1-1 act in between
+    if j1 - j0 == 1:
+        return np.array(tau[j0], dtype=np.float64)
+    return interval_means(np.array(cs[j0:j1], dtype=np.int64),
+                          np.array(tau[j0:j1], dtype=np.float64), np.array([t0, t1]))[0]
 
 
 # ---------------------------------------------------------------------------- one track
@@ -169,15 +217,27 @@ class ReestimationPlan:
     warnings: tuple[str, ...] = ()
 
 
-def model_from_arg(vessel: str, value: str) -> VesselModel:
-    """``--model VESSEL=PRESET|FILE``: a preset name or a model YAML file."""
-    where = f'--model {vessel}'
+def model_from_arg(vessel: str, value: str, *, field: str | None = None) -> VesselModel:
+    """``--model VESSEL=PRESET|FILE``: a preset name or a model YAML file (errors name
+    ``field``, default ``--model VESSEL``)."""
+    where = field or f'--model {vessel}'
     if value in PRESETS:
         return model_from_config(value, field=where)
     if not Path(value).expanduser().is_file():
         raise ConfigError(where, f'neither a model preset ({", ".join(sorted(PRESETS))}) '
                           'nor an existing model file', value=value)
     return model_from_config({'file': value}, field=where)
+
+
+def parse_models(items: Sequence[str]) -> dict[str, VesselModel]:
+    """``VESSEL=PRESET|FILE`` items -> ``{vessel: VesselModel}``."""
+    models = {}
+    for item in items:
+        vessel, sep, value = item.partition('=')
+        if not sep or not vessel or not value:
+            raise ConfigError('--model', 'expected VESSEL=PRESET|FILE', value=item)
+        models[vessel] = model_from_arg(vessel, value)
+    return models
 
 
 def _recorded(run: RunBag) -> tuple[Scenario | None, dict[str, Any] | None]:

@@ -19,7 +19,7 @@ from vessel_formation.bag.layout import (
     RunBag,
     VesselTrack,
 )
-from vessel_formation.bag.read import read_run_bag, recorded_wall_ns
+from vessel_formation.bag.read import read_run_bag, recorded_wall_ns, topic_plan
 from vessel_formation.bag.repair import (
     McapScan,
     RepairResult,
@@ -32,5 +32,6 @@ from vessel_formation.bag.write import BagStreamWriter, write_run_bag
 __all__ = [
     'BAG_VERSION', 'MAX_BAG_YAML_BYTES', 'SCENARIO_KEY', 'WALL_FIRST_KEY', 'WALL_LAST_KEY',
     'BagStreamWriter', 'McapScan', 'RepairResult', 'RunBag', 'VesselTrack', 'read_run_bag',
-    'recorded_wall_ns', 'repair_bag', 'scan_mcap', 'unfinished_storage', 'write_run_bag',
+    'recorded_wall_ns', 'repair_bag', 'scan_mcap', 'topic_plan', 'unfinished_storage',
+    'write_run_bag',
 ]

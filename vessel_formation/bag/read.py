@@ -322,6 +322,21 @@ def _plan(path: Path, bag_topics: Mapping[str, set[str]],
     return plan
 
 
+def topic_plan(path: str | os.PathLike[str],
+               topics: Mapping[str, Mapping[str, str]] | None = None,
+               roles: Collection[str] = ROLES) -> dict[str, dict[str, str]]:
+    """Vessel -> role -> topic that :func:`read_run_bag` reads from the bag at ``path`` with
+    the same ``topics`` and ``roles`` (checked against the bag's topics and types)."""
+    path = Path(path)
+    _check_topics_arg(topics)
+    _check_metadata(path)
+    with Reader(path) as reader:
+        bag_topics: dict[str, set[str]] = {}
+        for conn in reader.connections:
+            bag_topics.setdefault(conn.topic, set()).add(conn.msgtype)
+    return _plan(path, bag_topics, topics, tuple(r for r in ROLES if r in roles or r == 'odom'))
+
+
 def _check_increasing(path: Path, name: str, stamps: np.ndarray) -> None:
     steps = np.flatnonzero(np.diff(stamps) <= 0)
     if steps.size:

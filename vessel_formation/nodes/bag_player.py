@@ -21,17 +21,14 @@ keep-last 10000, ``nodes.base.DATA_QOS``), so live ``observer`` nodes re-estimat
   subscribers do not connect within ``startup_timeout_s`` or nothing moves (published,
   estimated, acknowledged) for ``ack_timeout_s``; 2 on a bad parameter or bag.
 
-``bag_player --plan-replay BAG --scenario-out FILE [--observer NAME] [--param K=V ...]``
-(no ROS) is the planning step of ``scripts/replay_reestimate.sh``: it checks that the bag can
-be replayed through the node graph, writes the scenario every node of the replay reads (the
-recorded one, observer and gains replaced as ``reestimate`` does) and prints the vessels.
+``bag_player --play BAG [--topic VESSEL:ROLE=TOPIC ...]`` plays any bag as recorded instead
+(:mod:`vessel_formation.nodes.any_bag_player`). The planning step of
+``scripts/replay_reestimate.sh`` is ``replay_plan`` (:mod:`vessel_formation.cli.replay_plan`).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -44,17 +41,18 @@ from rclpy.node import Node
 
 from vessel_formation.bag import read_run_bag
 from vessel_formation.dynamics import yaw_to_quaternion
-from vessel_formation.errors import BagError, VesselFormationError
+from vessel_formation.errors import VesselFormationError
 from vessel_formation.nodes.base import (
     DATA_QOS,
+    EXIT_BAD_PARAMETER,
     EXIT_OK,
     EXIT_TIMEOUT,
     MODES,
+    PlayerStart,
     StartBarrier,
     StartupError,
     declare,
     declare_positive,
-    endpoint_gaps,
 )
 from vessel_formation.nodes.runner import run_node
 from vessel_formation.wire.cdr import OdometryCodec, WrenchCodec, stamp_ns
@@ -63,7 +61,6 @@ from vessel_formation.wire.names import (
     DISTURBANCE_TRUE,
     ODOM,
     WORLD_FRAME,
-    WRENCH_FIELDS,
     base_frame,
 )
 
@@ -94,7 +91,7 @@ class _Stream:
         self.publisher = node.create_publisher(msg_type, self.topic, DATA_QOS)
 
 
-class BagPlayerNode(Node):
+class BagPlayerNode(PlayerStart, Node):
     """Publishes the recorded odometry and wrench topics of a bag (see the module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -231,20 +228,9 @@ class BagPlayerNode(Node):
             return 0.1
         now = self._now()
         if self._state == 'connecting':
-            gaps = endpoint_gaps([(s.publisher, s.expected) for s in self.streams],
-                                 self.pace_subs)
-            ready = not gaps
-            if self.barrier is not None:
-                ready = self.barrier.update(not gaps)
-            if not ready:
-                if now - self._t_start > self.startup_timeout_s:
-                    why = '; '.join(gaps) if gaps else (self.barrier.status()
-                                                        if self.barrier else '')
-                    self._finish(EXIT_TIMEOUT, 'the subscribers did not connect within '
-                                 f'{self.startup_timeout_s:g} s: {why}')
+            if not self._connected(now, [(s.publisher, s.expected) for s in self.streams],
+                                   self.pace_subs):
                 return 0.01
-            self._state = 'playing'
-            self._t_play = self._t_progress = now
             self.get_logger().info(f'playing {len(self._items)} messages on '
                                    f'{len(self.streams)} topics ({self.mode})')
         if self._state == 'playing':
@@ -312,70 +298,6 @@ class BagPlayerNode(Node):
         return wait
 
 
-# ---------------------------------------------------------------------------- replay plan
-
-def plan_replay(bag: Path, scenario_out: Path, *, observer: str | None,
-                params: dict[str, Any], lag_compensation: bool | None) -> list[str]:
-    """Check that ``bag`` can be replayed through the node graph, write the replay's scenario
-    file, and return the vessels. Raises BagError/ConfigError naming the bag and topic."""
-    from vessel_formation.reestimation import plan_reestimation
-    from vessel_formation.scenario import scenario_from_yaml
-
-    run = read_run_bag(bag, roles=PLAY_ROLES)
-    if not run.scenario_yaml:
-        raise BagError(f'{bag}: records no scenario; the node graph needs one (use '
-                       '`reestimate --model ...` for such bags)')
-    plan = plan_reestimation(run, method=observer, params=params,
-                             lag_compensation=lag_compensation)
-    try:
-        scenario = scenario_from_yaml(plan.scenario_yaml, source=f'{bag} (recorded scenario)')
-    except VesselFormationError as err:
-        raise BagError(f'{bag}: its recorded scenario is not a complete scenario file ({err});'
-                       ' use `reestimate` for it') from err
-    grid = np.arange(scenario.n_steps + 1, dtype=np.int64) * scenario.period_ns
-    for vessel, track in run.tracks.items():
-        if vessel not in scenario.vessels:
-            raise BagError(f'{bag}: vessel {vessel} is not in the recorded scenario')
-        for role in PLAY_ROLES:
-            attr = 'nu' if role == ODOM else WRENCH_FIELDS[role]
-            if getattr(track, attr) is None:
-                raise BagError(f'{bag}: topic /{vessel}/{role} is missing; the replay records '
-                               'every scenario topic (use `reestimate` for this bag)')
-            if not np.array_equal(track.stamps(role), grid):
-                raise BagError(f'{bag}: topic /{vessel}/{role}: stamps are not the scenario\'s '
-                               f'grid (k x {scenario.period_ns} ns, k = 0..{scenario.n_steps})'
-                               '; use `reestimate` for this bag')
-    missing = [v for v in scenario.vessels if v not in run.tracks]
-    if missing:
-        raise BagError(f'{bag}: the recorded scenario has vessels without odometry in the bag: '
-                       f'{missing}')
-    scenario_out.write_text(plan.scenario_yaml, encoding='utf-8')
-    for warning in plan.warnings:
-        print(f'warning: {warning}', file=sys.stderr)
-    return list(run.tracks)
-
-
-def _plan_main(argv: list[str]) -> int:
-    from vessel_formation.cli.common import parse_params
-
-    p = argparse.ArgumentParser(prog='ros2 run vessel_formation bag_player --plan-replay',
-                                description='Plan a replay of BAG through live observer '
-                                            'nodes (scripts/replay_reestimate.sh).')
-    p.add_argument('--plan-replay', dest='bag', type=Path, required=True, metavar='BAG')
-    p.add_argument('--scenario-out', type=Path, required=True,
-                   help='scenario file to write for the replay nodes')
-    p.add_argument('--observer', metavar='NAME')
-    p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE')
-    p.add_argument('--no-lag-compensation', dest='lag_compensation', action='store_false',
-                   default=None)
-    args = p.parse_args(argv)
-    vessels = plan_replay(args.bag, args.scenario_out, observer=args.observer,
-                          params=parse_params(args.param, p),
-                          lag_compensation=args.lag_compensation)
-    print('\n'.join(vessels))
-    return 0
-
-
 def main(args: Any = None) -> int:
     argv = sys.argv[1:] if args is None else list(args)
     own = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
@@ -384,10 +306,15 @@ def main(args: Any = None) -> int:
         print('Run: ros2 run vessel_formation bag_player --ros-args -p bag:=BAG [-p NAME:=VALUE]'
               ' (parameters above)')
         return 0
-    if '--plan-replay' in argv:
-        from vessel_formation.cli.common import run_main
+    if '--play' in own:
+        from vessel_formation.nodes.any_bag_player import node_factory
 
-        return run_main(_plan_main, argv)
+        try:
+            factory = node_factory(own)
+        except StartupError as err:
+            print(f'error: {err}', file=sys.stderr)
+            return EXIT_BAD_PARAMETER
+        return run_node(factory, args)
     return run_node(lambda: BagPlayerNode(), args)
 
 

@@ -48,6 +48,7 @@ from vessel_formation.errors import ConfigError
 from vessel_formation.faults import REORDER_HOLD_S, FaultyLink
 from vessel_formation.lockstep import Emission, Engine, expected_subscribers, scenario_engines
 from vessel_formation.observers import gains_from_config, gains_to_config, parse_method
+from vessel_formation.pairing import PaceMonitor
 from vessel_formation.scenario import Scenario, load_scenario
 from vessel_formation.wire import qos as wire_qos
 from vessel_formation.wire.cdr import (
@@ -188,6 +189,40 @@ def endpoint_gaps(publishers: list[tuple[Any, int]], subscriptions: list[Any]) -
     return gaps
 
 
+class PlayerStart:
+    """The start of a bag player (mixed into its Node): ``_connected`` is True once every
+    publisher has its subscribers, every subscription a publisher and, with ``barrier``,
+    every node of the run announced itself; it then moves ``_state`` to ``playing``. After
+    ``startup_timeout_s`` without that the player finishes with exit status 3 naming what is
+    missing. The player provides ``barrier``, ``startup_timeout_s``, ``_t_start``, ``_state``,
+    ``_t_play``, ``_t_progress`` and ``_finish(code, why)``."""
+
+    barrier: StartBarrier | None
+    startup_timeout_s: float
+    _t_start: float
+    _state: str
+    _t_play: float
+    _t_progress: float
+
+    def _finish(self, code: int, why: str) -> None:
+        raise NotImplementedError
+
+    def _connected(self, now: float, publishers: list[tuple[Any, int]],
+                   subscriptions: list[Any]) -> bool:
+        gaps = endpoint_gaps(publishers, subscriptions)
+        ready = not gaps
+        if self.barrier is not None:
+            ready = self.barrier.update(not gaps)
+        if ready:
+            self._state = 'playing'
+            self._t_play = self._t_progress = now
+        elif now - self._t_start > self.startup_timeout_s:
+            why = '; '.join(gaps) if gaps else (self.barrier.status() if self.barrier else '')
+            self._finish(EXIT_TIMEOUT, f'the subscribers did not connect within '
+                         f'{self.startup_timeout_s:g} s: {why}')
+        return ready
+
+
 #: rclpy node services a graph node does without: the six parameter services, the type-
 #: description service and the /rosout publisher are 15 of a node's ~22 DDS endpoints, and
 #: endpoint discovery exchanges every endpoint with every other participant (quadratic in the
@@ -299,8 +334,12 @@ class EngineNode(Node):
         self.periodic.every(1.0, self._publish_diagnostics)
         if self.link is not None and self.link.faults.timed:
             self.periodic.every(0.001, self._release_due)
+        #: real time: how far the wall-clock steps fall behind (see _tick and _finish)
+        self.pace: PaceMonitor | None = None
+        self._next_lag_report = 1.0           # [s behind] warn when the lag first exceeds it
         if self.mode == 'realtime' and hasattr(self.engine, 'tick'):
-            self.periodic.every(self.scenario.period_ns / 1e9 / self.rate_factor, self._tick)
+            self.pace = PaceMonitor(self.scenario.period_ns / 1e9 / self.rate_factor)
+            self.periodic.every(self.pace.pace_s, self._tick)
 
     def _declare_run_parameters(self) -> float:
         """mode, timeouts, recording, rate_factor; returns batch_ms (its use needs the
@@ -347,14 +386,17 @@ class EngineNode(Node):
         out = self.engine.output_key()
         self._encode, msg_type = self._encoder(out)
         self.publisher = self.create_publisher(msg_type, out.topic, DATA_QOS)
-        self._expected = expected_subscribers(self.scenario, out, recording=self.recording)
+        realtime = self.mode == 'realtime'
+        self._expected = expected_subscribers(self.scenario, out, recording=self.recording,
+                                              realtime=realtime)
         #: further outputs, no faults on them
         self.extra: dict[Key, tuple[Any, Callable[[Emission], bytes], int]] = {}
         for key in self.engine.output_keys()[1:]:
             encode, extra_type = self._encoder(key)
             self.extra[key] = (self.create_publisher(extra_type, key.topic, DATA_QOS), encode,
                                expected_subscribers(self.scenario, key,
-                                                    recording=self.recording))
+                                                    recording=self.recording,
+                                                    realtime=realtime))
         #: in-process subscribers of the output (:func:`link_in_process`): called with every
         #: payload published on DDS, in the order published
         self.local_listeners: list[Callable[[bytes], None]] = []
@@ -379,7 +421,8 @@ class EngineNode(Node):
     def _make_inputs(self, batch_ms: float) -> None:
         """A raw subscription per input stream; nodes off the loop's critical path batch."""
         out = self.engine.output_key()
-        leaf = expected_subscribers(self.scenario, out, recording=False) == 0
+        leaf = expected_subscribers(self.scenario, out, recording=False,
+                                    realtime=self.mode == 'realtime') == 0
         ahead = getattr(self.engine, 'window', 0) > 0     # the injector runs a window ahead
         self.batch_s = batch_ms / 1000.0 if (leaf or ahead) else 0.0
         self.inputs = []
@@ -629,6 +672,11 @@ class EngineNode(Node):
                 self.get_logger().info(f'{why}: {self.engine.k} steps in {wall:.2f} s wall '
                                        f'({steps / wall:.0f} steps/s, {1e6 * cpu / steps:.0f} '
                                        'us CPU per step)')
+            if self.pace is not None:
+                sim_s = self.scenario.n_steps * self.scenario.period_ns / 1e9
+                line = self.pace.summary(sim_s, wall, self.rate_factor)
+                (self.get_logger().warning if self.pace.behind
+                 else self.get_logger().info)(line)
         else:
             self.get_logger().error(why)
         self.exit_code = code
@@ -653,15 +701,26 @@ class EngineNode(Node):
         self._ready = True
         self._cpu_ready = time.process_time()
         self._t_ready = self._now()
+        if self.pace is not None:
+            self.pace.start(self._t_ready)
         self.periodic.stop(self._startup_check)    # no more wake-ups at 100 Hz once running
         self._t_progress = self._now()
         pending, self._pending = self._pending, []
         self._emit(self.engine.start() + pending)
 
     def _tick(self) -> None:
-        """Real-time mode: the simulator's wall-clock step."""
+        """Real-time mode: the simulator's wall-clock step; says when it falls behind (the
+        lag first past 1 s, 2 s, 4 s, ...)."""
         if self._ready and self.exit_code is None:
-            self._emit(self.engine.tick())
+            out = self.engine.tick()
+            if self.pace is not None:        # before _emit: the last step ends the run
+                lag = self.pace.step(self._now(), self.engine.k - 1)   # k = 0 came at start
+                if lag > self._next_lag_report:
+                    self.get_logger().warning(
+                        f'real time: step {self.engine.k} is {lag:.2f} s behind the wall clock '
+                        f'({self.pace.late_steps} of {self.engine.k} steps late so far)')
+                    self._next_lag_report *= 2
+            self._emit(out)
 
     def _watchdog(self) -> None:
         if not self._ready or self.exit_code is not None:
@@ -680,7 +739,10 @@ class EngineNode(Node):
             values=[KeyValue(key=k, value=str(v)) for k, v in self.rejected.items()]
             + [KeyValue(key=f'fault {k}', value=str(v))
                for k, v in (self.link.counts.items() if self.link else ())]
-            + [KeyValue(key=k, value=str(v)) for k, v in self.engine.degraded.items()])
+            + [KeyValue(key=k, value=str(v)) for k, v in self.engine.degraded.items()]
+            + ([KeyValue(key='real time: late steps', value=str(self.pace.late_steps)),
+                KeyValue(key='real time: behind [s]', value=f'{self.pace.lag_s:.3f}')]
+               if self.pace is not None else []))
         self.diagnostics.publish(DiagnosticArray(status=[status]))
 
     @property
