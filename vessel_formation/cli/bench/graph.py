@@ -268,36 +268,3 @@ def measure_sweep(args: Any, domain: int, work: Path,
                              'steps_per_s': None, 'real_time_factor': None,
                              'error': str(err)[-2000:]})
     return rows
-
-
-def ratios(result: dict[str, Any], sweep: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The suite's ratios, each of two numbers measured in this run (None where one is
-    missing): the paper graph's steps/s over the lean DDS round-trip rate; one process per
-    vessel over one per node at N = 3 (steps/s); per N, the best multi-process mode's
-    steps/s over the in-process core's."""
-    def rate(n: int, mode: str) -> float | None:
-        return next((r['steps_per_s'] for r in sweep
-                     if r['n'] == n and r['mode'] == mode and r.get('steps_per_s')), None)
-
-    paper = next((r['steps_per_s'] for r in result.get('node_graph', [])
-                  if r.get('scenario') == 'paper'), None)
-    rt = result.get('dds_round_trips_per_s')
-    pv, pn = rate(3, 'multi_process_per_vessel'), rate(3, 'multi_process')
-    graph_vs_core = {}
-    for n in sorted({r['n'] for r in sweep}):
-        core = rate(n, 'in_process')
-        best = max((x for x in (rate(n, 'multi_process'), rate(n, 'multi_process_per_vessel'))
-                    if x), default=None)
-        graph_vs_core[str(n)] = best / core if best and core else None
-    return {'paper_graph_vs_lean_round_trip': paper / rt if paper and rt else None,
-            'per_vessel_vs_per_node_n3': pv / pn if pv and pn else None,
-            'graph_vs_core': graph_vs_core}
-
-
-def startup_table(sweep: Sequence[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
-    """Start-up time [s] (script launch to first recorded message) per variant and N."""
-    out: dict[str, dict[str, float | None]] = {}
-    for r in sweep:
-        if MODE_FAMILY.get(r['mode']) == 'multi_process':
-            out.setdefault(VARIANT[r['mode']], {})[str(r['n'])] = r.get('startup_s')
-    return out
