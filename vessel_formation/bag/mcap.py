@@ -44,7 +44,8 @@ RECORD = struct.Struct('<BQ')                 # opcode, body length
 CHUNK_HEAD = struct.Struct('<QQQII')          # start, end, uncompressed size, crc, len(compr.)
 U64 = struct.Struct('<Q')
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
-OP_CHUNK, OP_MESSAGE_INDEX, OP_METADATA, OP_DATA_END = 0x06, 0x07, 0x0C, 0x0F
+OP_CHUNK, OP_MESSAGE_INDEX, OP_CHUNK_INDEX = 0x06, 0x07, 0x08
+OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_DATA_END = 0x0B, 0x0C, 0x0D, 0x0F
 OPCODES = {0x01: 'header', 0x02: 'footer', 0x03: 'schema', 0x04: 'channel', 0x05: 'message',
            0x06: 'chunk', 0x07: 'message index', 0x08: 'chunk index', 0x09: 'attachment',
            0x0A: 'attachment index', 0x0B: 'statistics', 0x0C: 'metadata',
@@ -103,9 +104,9 @@ class McapWriter:
     A chunk closes when its records exceed ``chunk_bytes`` or before a message whose log time
     is ``chunk_span_ns`` or more past the newest log time written when the chunk began (a
     straggler of a trailing topic opening a chunk does not shorten it; None: size only);
-    each closed chunk is
-    flushed to the file, so a killed writer leaves every closed chunk readable
-    (:func:`vessel_formation.bag.repair_bag`).
+    each closed chunk is flushed to the file, so a killed writer leaves every closed chunk
+    readable (:func:`vessel_formation.bag.repair_bag`). ``counts`` (messages per channel) and
+    :meth:`span` are what the bag's metadata.yaml reports.
     """
 
     def __init__(self, path: Path, *, library: str, chunk_bytes: int = CHUNK_BYTES,
@@ -117,7 +118,8 @@ class McapWriter:
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self._chunk_indexes: list[ChunkIndex] = []
-        self._counts: dict[int, int] = {}
+        #: messages per channel written so far
+        self.counts: dict[int, int] = {}
         #: messages per channel in the chunks written to the file so far
         self.flushed: dict[int, int] = {}
         self._start = 2**63 - 1
@@ -149,7 +151,7 @@ class McapWriter:
                           message_encoding=message_encoding, schema_id=schema_id,
                           metadata=dict(metadata))
         self._channels.append(channel)
-        self._counts[channel.id] = 0
+        self.counts[channel.id] = 0
         self.flushed[channel.id] = 0
         self._append(channel)
         return channel.id
@@ -172,7 +174,7 @@ class McapWriter:
         records += MESSAGE_RECORD.pack(OP_MESSAGE, MESSAGE_HEAD + size, channel_id, 0,
                                        log_time, log_time)
         records += data
-        self._counts[channel_id] += 1
+        self.counts[channel_id] += 1
         if log_time < self._chunk_start:
             self._chunk_start = log_time
         if log_time > self._chunk_end:
@@ -198,6 +200,7 @@ class McapWriter:
             builder = RecordBuilder()
             MessageIndex(channel_id=cid, records=entries).write(builder)
             out.write(builder.end())
+            self.flushed[cid] += len(entries)
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_pos,
             chunk_length=index_pos - chunk_pos, message_index_offsets=offsets,
@@ -206,10 +209,13 @@ class McapWriter:
         if self._index:
             self._start = min(self._start, start)
             self._end = max(self._end, end)
-        for cid, entries in self._index.items():
-            self.flushed[cid] += len(entries)
         out.flush()
         self._new_chunk()
+
+    def span(self) -> tuple[int, int]:
+        """(first, last) log time written [ns], the pending chunk included; (2**63 - 1, 0)
+        before any message."""
+        return min(self._start, self._chunk_start), max(self._end, self._chunk_end)
 
     def finish(self, rosbag2_metadata: str) -> None:
         """Close the last chunk; write the ``rosbag2`` metadata record, the summary (schemas,
@@ -241,15 +247,16 @@ class McapWriter:
 
         group(OP_SCHEMA, self._schemas)
         group(OP_CHANNEL, self._channels)
-        group(0x08, self._chunk_indexes)
-        group(0x0D, [MetadataIndex(offset=metadata_pos, length=metadata_len, name='rosbag2')])
-        count = sum(self._counts.values())
-        group(0x0B, [Statistics(
+        group(OP_CHUNK_INDEX, self._chunk_indexes)
+        group(OP_METADATA_INDEX, [MetadataIndex(offset=metadata_pos, length=metadata_len,
+                                                name='rosbag2')])
+        count = sum(self.counts.values())
+        group(OP_STATISTICS, [Statistics(
             message_count=count, schema_count=len(self._schemas),
             channel_count=len(self._channels), attachment_count=0, metadata_count=1,
             chunk_count=len(self._chunk_indexes),
             message_start_time=self._start if count else 0, message_end_time=self._end,
-            channel_message_counts=dict(sorted(self._counts.items())))])
+            channel_message_counts=dict(sorted(self.counts.items())))])
         offsets_pos = out.tell()
         builder = RecordBuilder()
         for op, start, length in groups:

@@ -13,9 +13,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import yaml
-from rosbags.interfaces import (
-    Qos,
-)
+from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import dump_qos_v9
 
 from vessel_formation.bag.layout import (
@@ -77,6 +75,11 @@ def _wrench_payloads(vessel: str, order: int, stamps: np.ndarray,
 
 # ---------------------------------------------------------------------------------------------
 # Writing
+
+def _yaml(data: Any) -> str:
+    """Block-style YAML in insertion order, as rosbag2's metadata is written."""
+    return yaml.safe_dump(data, default_flow_style=False, sort_keys=False).strip()
+
 
 def _partial_dir(path: Path) -> Path:
     return path.with_name(f'{path.name}.partial-{os.getpid()}')
@@ -159,9 +162,6 @@ class BagStreamWriter:
         self._topics: dict[str, _Topic] = {}
         self._schemas: dict[str, int] = {}
         self._custom: dict[str, str] = {}
-        self._counts: dict[str, int] = {}
-        self._first = 2**63 - 1
-        self._last = 0
 
     # -- setup --------------------------------------------------------------------------------
     def add_topic(self, topic: str, msgtype: str, qos: QosPreset | str | None = None) -> None:
@@ -169,11 +169,7 @@ class BagStreamWriter:
 
         ``qos`` names the offered profile (:class:`QosPreset`; default ``reliable``, volatile).
         """
-        writer = self._open_writer()
-        if not isinstance(topic, str) or not topic.startswith('/'):
-            raise ConfigError('topic', 'must be an absolute topic name', value=topic)
-        if topic in self._topics:
-            raise BagError(f'{self.path}: topic {topic} added twice')
+        writer = self._new_topic(topic)
         if msgtype not in _typestore().types:
             raise ConfigError(f'topics.{topic}.msgtype',
                               'unknown message type (not in the ROS 2 Jazzy typestore)',
@@ -197,16 +193,21 @@ class BagStreamWriter:
         the rosbag2 message definition text (``ros2msg`` or ``ros2idl``), ``rihs01`` its
         ``RIHS01_...`` type hash. Messages are then written as CDR bytes.
         """
-        writer = self._open_writer()
-        if not isinstance(topic, str) or not topic.startswith('/'):
-            raise ConfigError('topic', 'must be an absolute topic name', value=topic)
-        if topic in self._topics:
-            raise BagError(f'{self.path}: topic {topic} added twice')
+        writer = self._new_topic(topic)
         if not isinstance(rihs01, str) or not rihs01.startswith('RIHS01_'):
             raise ConfigError(f'topics.{topic}.rihs01', 'must be a RIHS01_ type hash',
                               value=rihs01)
         self._register(writer, topic, msgtype, msgdef, rihs01, list(qos_profiles),
                        serialization_format)
+
+    def _new_topic(self, topic: str) -> McapWriter:
+        """The open writer, once ``topic`` is an absolute name not added yet."""
+        writer = self._open_writer()
+        if not isinstance(topic, str) or not topic.startswith('/'):
+            raise ConfigError('topic', 'must be an absolute topic name', value=topic)
+        if topic in self._topics:
+            raise BagError(f'{self.path}: topic {topic} added twice')
+        return writer
 
     def _register(self, writer: McapWriter, topic: str, msgtype: str, msgdef: str, rihs01: str,
                   qos: list[Qos], serialization_format: str) -> None:
@@ -215,13 +216,11 @@ class BagStreamWriter:
         if msgtype not in self._schemas:
             fmt = 'ros2idl' if msgdef.startswith('=' * 80 + '\nIDL: ') else 'ros2msg'
             self._schemas[msgtype] = writer.add_schema(msgtype, fmt, msgdef)
-        offered = yaml.safe_dump(dump_qos_v9(qos), default_flow_style=False,
-                                 sort_keys=False).strip()
+        offered = _yaml(dump_qos_v9(qos))
         channel = writer.add_channel(topic, self._schemas[msgtype], serialization_format,
                                      {'offered_qos_profiles': offered,
                                       'topic_type_hash': rihs01})
         self._topics[topic] = _Topic(channel, msgtype, serialization_format, qos, rihs01)
-        self._counts[topic] = 0
 
     def set_custom_data(self, key: str, value: str) -> None:
         """Store ``key: value`` in metadata.yaml ``custom_data``."""
@@ -250,29 +249,15 @@ class BagStreamWriter:
             if actual != msgtype:
                 raise BagError(f'{self.path}: topic {topic} expects {msgtype}, got {actual}')
             data = _typestore().serialize_cdr(data, msgtype)
-        stamp_ns = int(stamp_ns)
-        writer.write(channel, stamp_ns, data)
-        self._counts[topic] += 1
-        self._first = min(self._first, stamp_ns)
-        self._last = max(self._last, stamp_ns)
+        writer.write(channel, int(stamp_ns), data)
 
     def _write_payloads(self, streams: list[tuple[str, Payloads]]) -> None:
         """Write several stamp-ordered streams merged by (stamp, order)."""
         writer = self._open_writer()
         channels = [self._topics[name].channel for name, _ in streams]
-        counts = [0] * len(streams)
         write = writer.write
-        first, last = self._first, self._last
         for stamp, order, data in heapq.merge(*(s for _, s in streams)):
             write(channels[order], stamp, data)
-            counts[order] += 1
-            if stamp < first:
-                first = stamp
-            if stamp > last:
-                last = stamp
-        self._first, self._last = first, last
-        for (name, _), n in zip(streams, counts, strict=True):
-            self._counts[name] += n
 
     # -- finish -------------------------------------------------------------------------------
     def close(self) -> Path:
@@ -281,12 +266,10 @@ class BagStreamWriter:
             return self.path
         writer, self._writer = self._writer, None
         try:
-            info = self._metadata(writer.path.name)
-            writer.finish(yaml.safe_dump(info, default_flow_style=False,
-                                         sort_keys=False).strip())
+            info = self._metadata(writer)
+            writer.finish(_yaml(info))
             meta = writer.path.parent / 'metadata.yaml'
-            meta.write_text(yaml.safe_dump({'rosbag2_bagfile_information': info},
-                                           default_flow_style=False, sort_keys=False),
+            meta.write_text(_yaml({'rosbag2_bagfile_information': info}) + '\n',
                             encoding='utf-8')
         except BaseException as err:
             with suppress(Exception):
@@ -298,11 +281,12 @@ class BagStreamWriter:
         self._commit()
         return self.path
 
-    def _metadata(self, storage_file: str) -> dict[str, Any]:
+    def _metadata(self, writer: McapWriter) -> dict[str, Any]:
         """metadata.yaml's ``rosbag2_bagfile_information`` (version 9), as rosbag2 writes it."""
-        count = sum(self._counts.values())
-        start = self._first if count else 2**63 - 1
-        duration = max(0, self._last - self._first) if count else 0
+        storage_file = writer.path.name
+        count = sum(writer.counts.values())
+        start, last = writer.span()
+        duration = max(0, last - start)
         return {
             'version': BAG_VERSION,
             'storage_identifier': STORAGE,
@@ -315,7 +299,7 @@ class BagStreamWriter:
                                     'serialization_format': t.serialization_format,
                                     'offered_qos_profiles': dump_qos_v9(t.qos),
                                     'type_description_hash': t.rihs01},
-                 'message_count': self._counts[name]}
+                 'message_count': writer.counts[t.channel]}
                 for name, t in self._topics.items()],
             'compression_format': '',
             'compression_mode': '',
