@@ -470,20 +470,25 @@ def read_run_bag(path: str | os.PathLike[str], *,
 def recorded_wall_ns(path: str | os.PathLike[str]) -> tuple[int | None, int | None]:
     """(first, last) wall time [ns since the epoch] of the messages a live recorder wrote, as
     it notes them in the bag's custom data (:data:`WALL_FIRST_KEY`); None where absent."""
-    from vessel_formation.validate import load_yaml_text, read_text_file
-
-    meta_path = Path(path) / 'metadata.yaml'
     try:
-        meta = load_yaml_text(read_text_file(meta_path, what='metadata.yaml',
-                                             max_bytes=MAX_BAG_YAML_BYTES),
-                              source=str(meta_path), what='metadata.yaml',
-                              max_bytes=MAX_BAG_YAML_BYTES)
+        info = _bag_info(Path(path))
     except ConfigError as err:
         raise BagError(str(err)) from err
-    info = meta.get('rosbag2_bagfile_information') if isinstance(meta, Mapping) else None
-    custom = (info or {}).get('custom_data') or {}
+    custom = (info if isinstance(info, Mapping) else {}).get('custom_data') or {}
     first, last = (int(custom.get(k, 0) or 0) for k in (WALL_FIRST_KEY, WALL_LAST_KEY))
     return first or None, last or None
+
+
+def _bag_info(path: Path) -> Any:
+    """``rosbag2_bagfile_information`` of bag ``path``'s metadata.yaml (None if it has none),
+    read within :data:`MAX_BAG_YAML_BYTES` as safe YAML; ConfigError naming the file."""
+    from vessel_formation.validate import load_yaml_text, read_text_file
+
+    meta_path = path / 'metadata.yaml'
+    text = read_text_file(meta_path, what='metadata.yaml', max_bytes=MAX_BAG_YAML_BYTES)
+    meta = load_yaml_text(text, source=str(meta_path), what='metadata.yaml',
+                          max_bytes=MAX_BAG_YAML_BYTES)
+    return meta.get('rosbag2_bagfile_information') if isinstance(meta, Mapping) else None
 
 
 def _check_metadata(path: Path) -> None:
@@ -491,16 +496,11 @@ def _check_metadata(path: Path) -> None:
     :data:`MAX_BAG_YAML_BYTES`, not safe YAML (alias bombs, deep nesting), or storage files
     (``relative_file_paths``) that are not plain file names of regular files inside the bag
     directory (``../../etc/passwd``, absolute paths, symbolic links leading out)."""
-    from vessel_formation.validate import load_yaml_text, read_text_file
-
     meta_path = path / 'metadata.yaml'
     try:
-        text = read_text_file(meta_path, what='metadata.yaml', max_bytes=MAX_BAG_YAML_BYTES)
-        meta = load_yaml_text(text, source=str(meta_path), what='metadata.yaml',
-                              max_bytes=MAX_BAG_YAML_BYTES)
+        info = _bag_info(path)
     except ConfigError as err:
         raise BagError(f'{err} ({_repair_hint(path)})') from err
-    info = meta.get('rosbag2_bagfile_information') if isinstance(meta, Mapping) else None
     if not isinstance(info, Mapping):
         raise BagError(f'{meta_path}: no rosbag2_bagfile_information mapping '
                        f'({_repair_hint(path)})')
