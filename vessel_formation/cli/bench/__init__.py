@@ -50,7 +50,6 @@ import contextlib
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -64,7 +63,7 @@ from vessel_formation.cli.bench.graph import (
     MODE_FAMILY,
     MODES,
     VARIANT,
-    env,
+    child_json,
     graph_run,
     measure_sweep,
     scaling,
@@ -149,13 +148,8 @@ def _say(text: str) -> None:
 
 def _pair(role: str, count: int, domain: int, lean: bool) -> dict[str, Any]:
     """One DDS pair measurement, run by the nodes' probe (two processes of their own)."""
-    cmd = [sys.executable, '-m', 'vessel_formation.nodes.probes', 'pair', '--role', role,
-           '--count', str(count)] + (['--lean'] if lean else [])
-    proc = subprocess.run(cmd, env=env(domain), capture_output=True, text=True, timeout=600)
-    if proc.returncode != 0:
-        raise RuntimeError(f'bench pair probe ({role}) failed (exit {proc.returncode}):\n'
-                           f'{proc.stderr[-3000:]}')
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    args = ['vessel_formation.nodes.probes', 'pair', '--role', role, '--count', str(count)]
+    return child_json(args + (['--lean'] if lean else []), domain, f'pair probe ({role})', 600)
 
 
 def _measure_pairs(args: argparse.Namespace, domain: int) -> dict[str, list[float]]:

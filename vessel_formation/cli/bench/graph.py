@@ -138,17 +138,25 @@ def worker_core(scenario_file: Path) -> dict[str, Any]:
             'peak_rss_mb': vm_hwm_mb(), 'nodes': 4 * n}
 
 
-def worker(kind: str, scenario_file: Path, domain: int) -> dict[str, Any]:
-    """Run a one-process mode in a fresh child process (clean memory peak and rclpy state)."""
-    module = 'vessel_formation.cli.bench' if kind == 'core' else 'vessel_formation.nodes.probes'
-    cmd = ([sys.executable, '-m', module, '--worker', 'core', '--scenario', str(scenario_file)]
-           if kind == 'core' else
-           [sys.executable, '-m', module, 'graph', '--scenario', str(scenario_file)])
-    proc = subprocess.run(cmd, env=env(domain), capture_output=True, text=True, timeout=7200)
+def child_json(args: list[str], domain: int, what: str, timeout_s: float) -> dict[str, Any]:
+    """Run ``python -m ARGS`` in the run's DDS environment; its last stdout line, as JSON."""
+    proc = subprocess.run([sys.executable, '-m', *args], env=env(domain), capture_output=True,
+                          text=True, timeout=timeout_s)
     if proc.returncode != 0:
-        raise RuntimeError(f'bench worker {kind} failed (exit {proc.returncode}):\n'
+        raise RuntimeError(f'bench {what} failed (exit {proc.returncode}):\n'
                            f'{proc.stderr[-3000:]}')
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+#: the child of each one-process mode: the core (this command) or the rclpy graph (nodes side)
+WORKERS = {'core': ['vessel_formation.cli.bench', '--worker', 'core'],
+           'rclpy': ['vessel_formation.nodes.probes', 'graph']}
+
+
+def worker(kind: str, scenario_file: Path, domain: int) -> dict[str, Any]:
+    """Run a one-process mode in a fresh child process (clean memory peak and rclpy state)."""
+    return child_json([*WORKERS[kind], '--scenario', str(scenario_file)], domain,
+                      f'worker {kind}', 7200)
 
 
 def sweep_scenarios(ns: Sequence[int], *, topology: str, shape: str, duration_s: float,
