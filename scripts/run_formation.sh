@@ -5,6 +5,7 @@
 #                            [--mode lockstep|realtime] [--rate-factor F] [--timeout S]
 #                            [--startup-timeout S] [--vessels V1,V2] [--remote-recorder]
 #                            [--process-per node|vessel|group] [--processes P]
+#                            [--recorder own|group]
 #
 # Starts vessel_sim, disturbance_injector, observer and formation_controller for every vessel
 # (namespace /<vessel>), plus the recorder with --out; waits for the run to finish; stops every
@@ -12,18 +13,21 @@
 # validated before anything starts. Uses the real `ros2` where one exists. --process-per vessel
 # runs a vessel's four nodes in one `vessel_nodes` process (same nodes, topics and numbers);
 # --process-per group runs this host's vessels in --processes P `vessel_nodes --vessels`
-# processes (default: one per CPU), contiguous blocks of the scenario's vessel order.
+# processes (default: one per CPU), contiguous blocks of the scenario's vessel order, and
+# the recorder in the last of them (--recorder group, the default there; --recorder own: a
+# process of its own, as always with node/vessel, a split run or faults.kill).
 # A run split across hosts: each host starts only --vessels (comma-separated; '' for none) and
 # the recorder where --out is given, --remote-recorder where it runs elsewhere; every host uses
 # the same scenario, options and ROS_DOMAIN_ID, and the nodes wait for each other at start.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 
-usage() { sed -n '2,18p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_formation: $*" >&2; exit 2; }
 
 scenario="" out="" force=false duration="" mode=lockstep rate_factor=1.0 timeout=10
 startup_timeout="" vessels="" split=false remote_recorder=false process_per=node processes=""
+recorder=""
 while (($#)); do
   case $1 in
     -h|--help) usage; exit 0 ;;
@@ -39,6 +43,7 @@ while (($#)); do
     --remote-recorder) remote_recorder=true split=true; shift ;;
     --process-per) process_per=${2:?--process-per needs a value}; shift 2 ;;
     --processes) processes=${2:?--processes needs a value}; shift 2 ;;
+    --recorder) recorder=${2:?--recorder needs a value}; shift 2 ;;
     -*) die "unknown option $1 (see --help)" ;;
     *) [[ -z $scenario ]] || die "one scenario only (got $scenario and $1)"; scenario=$1; shift ;;
   esac
@@ -74,14 +79,19 @@ plan_args=(--params-out "$params" --mode "$mode" --rate-factor "$rate_factor" --
 [[ -n $duration ]] && plan_args+=(--duration "$duration")
 [[ -n $startup_timeout ]] && plan_args+=(--startup-timeout "$startup_timeout")
 [[ -n $processes ]] && plan_args+=(--processes "$processes")
+[[ -n $recorder ]] && plan_args+=(--recorder "$recorder")
+[[ -n $out ]] && plan_args+=(--record-here)
 [[ $split == true ]] && plan_args+=(--vessels "$vessels")
 [[ -n $out || $remote_recorder == true ]] && plan_args+=(--recording)
 if ! nodes="$(ros2 run vessel_formation run_plan "$scenario" "${plan_args[@]}")"; then
   rm -rf "$work"; exit 2
 fi
+# the recorder: in the group process whose line ends in --record, else a process of its own
+own_recorder=false
+if [[ -n $out ]] && ! grep -q -- ' --record$' <<<"${nodes:-}"; then own_recorder=true; fi
 # refuse a run that would not fit in memory (measured peaks per process), before any start
 mem_args=(--plan "${nodes:-}")
-[[ -n $out ]] && mem_args+=(--recorder)
+[[ $own_recorder == true ]] && mem_args+=(--recorder)
 if ! python -m vessel_formation.capacity "${mem_args[@]}"; then
   rm -rf "$work"; exit 2
 fi
@@ -98,18 +108,20 @@ fi
 NODES_PROG=run_formation NODES_WORK="$work"
 nodes_traps
 
-if [[ -n $out ]]; then
-  rec_args=(-p "out:=$out")
-  [[ $force == true ]] && rec_args+=(-p force:=true)
+rec_args=(-p "out:=$out")
+[[ $force == true ]] && rec_args+=(-p force:=true)
+if [[ $own_recorder == true ]]; then
   nodes_start recorder ros2 run vessel_formation recorder --ros-args -r __node:=recorder \
     --params-file "$params" "${rec_args[@]}"
 fi
-while read -r ns exe rest; do   # rest: `--vessels V1,V2` (namespace /: each node names its own)
-  [[ -n $ns ]] || continue
+while read -r ns exe rest; do   # rest: `--vessels V1,V2 [--record]` (namespace /: each node
+  [[ -n $ns ]] || continue      # names its own)
   if [[ $ns == / ]]; then
     read -ra exe_args <<<"$rest"
+    extra=()
+    [[ " $rest " == *' --record '* ]] && extra=("${rec_args[@]}")
     nodes_start "$exe ${rest#--vessels }" ros2 run vessel_formation "$exe" "${exe_args[@]}" \
-      --ros-args --params-file "$params"
+      --ros-args --params-file "$params" "${extra[@]}"
   else
     nodes_start "$ns/$exe" ros2 run vessel_formation "$exe" --ros-args -r "__ns:=$ns" \
       --params-file "$params"

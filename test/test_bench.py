@@ -99,7 +99,8 @@ def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
         'deliveries_per_step'] == rows['process_per_vessel']['deliveries_per_step'] \
         == rows['process_per_group']['deliveries_per_step'] > 0
     groups = min(len(os.sched_getaffinity(0)), 3)           # run_plan's default: one per CPU
-    assert rows['process_per_group']['processes'] == groups + 1
+    # the recorder runs in the last group process (run_plan's default for an unsplit run)
+    assert rows['process_per_group']['processes'] == groups
     assert rows['process_per_vessel']['processes'] == 4 and rows['process_per_node'][
         'processes'] == 13
     assert rows['process_per_group']['dds_deliveries_per_step'] <= rows['process_per_vessel'][

@@ -302,10 +302,12 @@ def test_unknown_process_per_and_a_run_too_large_for_memory_start_nothing(
     huge = tmp_path / 'n400.yaml'
     assert generate.main(['--n', '400', '--duration', '1', '--out', str(huge)]) == 0
     available = capacity.available_mb()
-    for mode, processes in (('node', 1601), ('vessel', 401), ('group', 201)):
+    # --process-per group: the recorder in the last group process (run_plan's default)
+    for mode, processes in (('node', 1601), ('vessel', 401), ('group', 200)):
         need = capacity.needed_mb(processes - 1 if mode == 'node' else 0,
-                                  400 if mode == 'vessel' else 0, True,
-                                  [2] * 200 if mode == 'group' else [])
+                                  400 if mode == 'vessel' else 0, mode != 'group',
+                                  [2] * 200 if mode == 'group' else [],
+                                  group_recorder=mode == 'group')
         if available is None or need <= capacity.MAX_SHARE * available:
             continue                    # a machine this large would really start it
         extra = ['--processes', '200'] if mode == 'group' else []
@@ -321,9 +323,16 @@ def test_unknown_process_per_and_a_run_too_large_for_memory_start_nothing(
     capacity.check(4, 0, True, available=100_000.0)
     # a group process holds one vessel's process and each further vessel's four nodes
     assert capacity.plan_processes('/v1 vessel_sim\n/v1 observer\n/v2 vessel_nodes\n'
-                                   '/ vessel_nodes --vessels v3,v4,v5\n') == (2, 1, [3])
+                                   '/ vessel_nodes --vessels v3,v4,v5\n') == (2, 1, [3], False)
     assert capacity.needed_mb(0, 0, False, [3]) == pytest.approx(
         capacity.PEAK_MB['vessel_nodes'] + 2 * capacity.PEAK_MB['group vessel']
         + capacity.PEAK_MB['ros2 run wrapper'])
+    # ... and a recorder hosted in one (--record): its share, no process of its own
+    assert capacity.plan_processes('/ vessel_nodes --vessels v1,v2\n'
+                                   '/ vessel_nodes --vessels v3 --record\n') == (0, 0, [2, 1],
+                                                                              True)
+    assert capacity.needed_mb(0, 0, False, [2, 1], group_recorder=True) == pytest.approx(
+        capacity.group_mb(2) + capacity.group_mb(1) + capacity.PEAK_MB['group recorder']
+        + 2 * capacity.PEAK_MB['ros2 run wrapper'])
     with pytest.raises(ConfigError, match='needs 3 node processes.*per vessel_nodes --vessels'):
         capacity.check(0, 0, True, 100.0, [6, 6])

@@ -20,8 +20,10 @@ from vessel_formation.errors import ConfigError
 #: measured peak resident set per process [MB] (bench, VmHWM, max over the runs)
 #: (``group vessel``: each further vessel of a ``vessel_nodes --vessels`` process; measured 86-90
 #: MB for one vessel, 111 MB for 6 and 173 MB for 12, ring N = 12 and 24, 10 s)
+#: (``group recorder``: a recorder hosted in a ``vessel_nodes --record`` process, on top of
+#: the process's vessels; see group_mb)
 PEAK_MB = {'node': 90.0, 'vessel_nodes': 110.0, 'recorder': 125.0, 'ros2 run wrapper': 15.0,
-           'group vessel': 10.0}
+           'group vessel': 10.0, 'group recorder': 35.0}
 #: refuse a run that would need more than this share of the available memory
 MAX_SHARE = 0.9
 
@@ -34,37 +36,42 @@ def vm_hwm_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def group_mb(vessels: int) -> float:
+def group_mb(vessels: int, recorder: bool = False) -> float:
     """Estimated peak [MB] of a ``vessel_nodes --vessels`` process of ``vessels`` vessels:
-    one vessel's process and each further vessel's four nodes."""
-    return PEAK_MB['vessel_nodes'] + (vessels - 1) * PEAK_MB['group vessel']
+    one vessel's process and each further vessel's four nodes (and the recorder, with
+    ``--record``)."""
+    return (PEAK_MB['vessel_nodes'] + (vessels - 1) * PEAK_MB['group vessel']
+            + int(recorder) * PEAK_MB['group recorder'])
 
 
 def needed_mb(nodes: int, vessel_nodes: int, recorder: bool,
-              groups: Sequence[int] = ()) -> float:
+              groups: Sequence[int] = (), group_recorder: bool = False) -> float:
     """Estimated peak memory [MB] of a run: processes times their measured peaks, plus one
-    ``ros2 run`` wrapper per process; ``groups``: the vessel count of each group process."""
+    ``ros2 run`` wrapper per process; ``groups``: the vessel count of each group process,
+    ``group_recorder``: one of them hosts the recorder (``recorder``: a process of its own)."""
     processes = nodes + vessel_nodes + len(groups) + int(recorder)
     return (nodes * PEAK_MB['node'] + vessel_nodes * PEAK_MB['vessel_nodes']
-            + sum(group_mb(k) for k in groups)
+            + sum(group_mb(k) for k in groups) + int(group_recorder) * PEAK_MB['group recorder']
             + int(recorder) * PEAK_MB['recorder'] + processes * PEAK_MB['ros2 run wrapper'])
 
 
-def plan_processes(text: str) -> tuple[int, int, list[int]]:
+def plan_processes(text: str) -> tuple[int, int, list[int], bool]:
     """(one-node processes, one-vessel ``vessel_nodes`` processes, vessels of each group
-    process) of ``run_plan``'s lines ``<namespace> <executable> [--vessels V1,V2]``."""
-    nodes, vessel_nodes, groups = 0, 0, []
+    process, whether one hosts the recorder) of ``run_plan``'s lines ``<namespace>
+    <executable> [--vessels V1,V2 [--record]]``."""
+    nodes, vessel_nodes, groups, group_recorder = 0, 0, [], False
     for line in text.splitlines():
         words = line.split()
         if len(words) < 2:
             continue
         if '--vessels' in words[2:-1]:
             groups.append(len(words[words.index('--vessels') + 1].split(',')))
+            group_recorder = group_recorder or '--record' in words
         elif words[1] == 'vessel_nodes':
             vessel_nodes += 1
         else:
             nodes += 1
-    return nodes, vessel_nodes, groups
+    return nodes, vessel_nodes, groups, group_recorder
 
 
 def available_mb(meminfo: Path = Path('/proc/meminfo')) -> float | None:
@@ -79,9 +86,9 @@ def available_mb(meminfo: Path = Path('/proc/meminfo')) -> float | None:
 
 
 def check(nodes: int, vessel_nodes: int, recorder: bool, available: float | None,
-          groups: Sequence[int] = ()) -> None:
+          groups: Sequence[int] = (), group_recorder: bool = False) -> None:
     """Raise :class:`ConfigError` with the numbers if the run would not fit."""
-    need = needed_mb(nodes, vessel_nodes, recorder, groups)
+    need = needed_mb(nodes, vessel_nodes, recorder, groups, group_recorder)
     if available is not None and need > MAX_SHARE * available:
         processes = nodes + vessel_nodes + len(groups) + int(recorder)
         hint = (' (--process-per vessel needs about a quarter of the processes, '
@@ -112,11 +119,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         groups = [int(k) for k in args.groups.split(',') if k.strip()]
     except ValueError:
         p.error(f'--groups: expects comma-separated vessel counts (got {args.groups!r})')
-    nodes, vessel_nodes = args.nodes, args.vessel_nodes
+    nodes, vessel_nodes, group_recorder = args.nodes, args.vessel_nodes, False
     if args.plan is not None:
-        nodes, vessel_nodes, groups = plan_processes(args.plan)
+        nodes, vessel_nodes, groups, group_recorder = plan_processes(args.plan)
     try:
-        check(nodes, vessel_nodes, args.recorder, available_mb(), groups)
+        check(nodes, vessel_nodes, args.recorder, available_mb(), groups, group_recorder)
     except ConfigError as err:
         print(f'run_formation: {err}', file=sys.stderr)
         return 2

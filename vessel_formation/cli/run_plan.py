@@ -58,10 +58,41 @@ def vessel_blocks(vessels: Sequence[str], processes: int) -> list[list[str]]:
     return [block for block in out if block]
 
 
+#: where ``run_formation.sh --recorder`` may run the recorder: a process of its own, or in the
+#: last ``--process-per group`` process (``vessel_nodes --record``)
+RECORDER = ('own', 'group')
+
+
+def recorder_in_group(scenario: Any, *, process_per: str, recording_here: bool,
+                      split: bool, recorder: str | None = None) -> bool:
+    """True if the recorder runs in the last group process, False for a process of its own.
+
+    Default (``recorder`` None): in the group process when that can be -- ``--process-per
+    group``, the recorder on this host of an unsplit run, no ``faults.kill`` (a killed node
+    takes its whole process down, which must not be the recorder's) -- since its own group's
+    messages then reach it in process instead of over DDS (docs/performance.md, "The
+    recorder in a group process"). ``'group'`` where it cannot be is an error."""
+    if recorder is not None and recorder not in RECORDER:
+        raise ConfigError('--recorder', f'must be one of {", ".join(RECORDER)}', value=recorder)
+    if recorder == 'own':
+        return False
+    why = ('only with --process-per group' if process_per != 'group'
+           else 'needs the recorder on this host (--out)' if not recording_here
+           else 'not in a split run (--vessels, --remote-recorder): the recorder runs in a '
+                'process of its own there' if split
+           else 'not with faults.kill (a killed node ends its whole process): the recorder '
+                'runs in a process of its own' if scenario.faults.kill
+           else None)
+    if why is not None and recorder == 'group':
+        raise ConfigError('--recorder', why, value=recorder)
+    return why is None
+
+
 def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_factor: float,
          input_timeout_s: float, recording: bool, startup_timeout_s: float | None = None,
          vessels: list[str] | None = None, process_per: str = 'node',
-         processes: int | None = None) -> tuple[dict[str, Any], list[str]]:
+         processes: int | None = None, recorder: str | None = None,
+         recording_here: bool = False) -> tuple[dict[str, Any], list[str]]:
     """The params file content and the ``<namespace> <executable> [<argument>...]`` lines.
 
     The params describe the whole run whichever ``vessels`` (default: all) this host starts,
@@ -69,7 +100,9 @@ def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_facto
     ``process_per='vessel'`` starts a vessel's four nodes in one ``vessel_nodes`` process;
     ``'group'`` starts this host's vessels in ``processes`` (default: one per CPU, at most
     one per vessel) ``vessel_nodes --vessels ...`` processes, contiguous blocks of the
-    scenario's order (namespace ``/``: each node is in its vessel's).
+    scenario's order (namespace ``/``: each node is in its vessel's). ``recording_here``:
+    the recorder runs on this host; in the last group process (its line ends in
+    ``--record``) where :func:`recorder_in_group` says so.
     """
     if process_per not in PROCESS_PER:
         raise ConfigError('--process-per', f'must be one of {", ".join(PROCESS_PER)}',
@@ -82,6 +115,7 @@ def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_facto
     scenario = load_scenario(scenario_file).with_overrides(duration_s=duration_s)
     if mode == 'lockstep':
         scenario.faults.check_lockstep(str(scenario_file))
+    split_run = vessels is not None
     if vessels is None:
         vessels = list(scenario.vessels)
     unknown = [v for v in vessels if v not in scenario.vessels]
@@ -94,6 +128,10 @@ def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_facto
         raise ConfigError('--processes', f'more processes than the {len(here)} vessels '
                           'this host starts', value=processes)
     groups = group_count(len(here), processes)
+    in_group = recorder_in_group(scenario, process_per=process_per,
+                                 recording_here=recording and recording_here,
+                                 split=split_run,
+                                 recorder=recorder)
     common = {'scenario_file': str(scenario_file.resolve()), 'mode': mode,
               'rate_factor': rate_factor, 'input_timeout_s': input_timeout_s,
               'recording': recording, 'duration_s': scenario.duration_s}
@@ -113,6 +151,8 @@ def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_facto
     if process_per == 'group':
         nodes = [f'/ vessel_nodes --vessels {",".join(block)}'
                  for block in vessel_blocks(here, groups)]
+        if in_group:
+            nodes[-1] += ' --record'
     else:
         roles = list(ENGINES) if process_per == 'node' else ['vessel_nodes']
         nodes = [f'/{v} {role}' for v in here for role in roles]
@@ -149,6 +189,13 @@ def _main(argv: list[str]) -> int:
                    help='--process-per group: this host\'s vessels in P processes, '
                         'contiguous blocks of the scenario\'s order (default: one per CPU, '
                         f'here {default_processes()}, at most one per vessel)')
+    p.add_argument('--recorder', metavar='WHERE',
+                   help='with --record-here: where the recorder runs, own (a process of its '
+                        'own) or group (in the last --process-per group process); default '
+                        'group where it can be (an unsplit group run without faults.kill), '
+                        'else own')
+    p.add_argument('--record-here', action='store_true',
+                   help='the recorder runs on this host (run_formation.sh --out)')
     args = p.parse_args(argv)
     if args.rate_factor <= 0:
         raise ConfigError('--rate-factor', 'must be > 0', value=args.rate_factor)
@@ -161,7 +208,8 @@ def _main(argv: list[str]) -> int:
                          rate_factor=args.rate_factor, input_timeout_s=args.timeout,
                          recording=args.recording, startup_timeout_s=args.startup_timeout,
                          vessels=vessels, process_per=args.process_per,
-                         processes=args.processes)
+                         processes=args.processes, recorder=args.recorder,
+                         recording_here=args.record_here)
     args.params_out.write_text(yaml.safe_dump(params, sort_keys=False), encoding='utf-8')
     if nodes:
         print('\n'.join(nodes))

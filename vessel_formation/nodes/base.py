@@ -100,6 +100,8 @@ EXIT_BAD_PARAMETER = 2
 EXIT_TIMEOUT = 3
 #: an observer (a plugin) raised or returned a non-finite estimate during the run
 EXIT_OBSERVER_FAILED = 2
+#: stopped by SIGINT/SIGTERM (128 + SIGINT, what a shell reports)
+EXIT_INTERRUPTED = 130
 #: a node ended by ``faults.kill`` (128 + SIGKILL, what a shell reports for a killed process)
 EXIT_KILLED = 137
 
@@ -566,6 +568,9 @@ class EngineNode(Node):
         #: in-process subscribers of the output (:func:`link_in_process`): called with every
         #: payload published on DDS, in the order published
         self.local_listeners: list[Callable[[bytes], None]] = []
+        #: ... and of each further output (topic -> listeners; an in-process recorder's)
+        self.extra_listeners: dict[str, list[Callable[[bytes], None]]] = {
+            key.topic: [] for key in self.extra}
 
     def _make_faults(self) -> None:
         """faults.topics on the main output, and faults.kill of this node."""
@@ -779,7 +784,10 @@ class EngineNode(Node):
     def publish(self, em: Emission) -> None:
         extra = self.extra.get(em.key)
         if extra is not None:
-            extra[0].publish(extra[1](em))
+            payload = extra[1](em)
+            extra[0].publish(payload)
+            for listener in self.extra_listeners[em.key.topic]:
+                listener(payload)
             return
         if self.link is None:
             if not self.local_listeners:
@@ -923,6 +931,15 @@ class EngineNode(Node):
             (self.get_logger().warning if self.pace.behind
              else self.get_logger().info)(line)
         self._close(code)
+
+    def request_stop(self) -> None:
+        """SIGINT/SIGTERM in a process that drains on a signal (``vessel_nodes --record``,
+        the recorder's host): this node ends at once, as in a process of its own without a
+        drain (exit 130), and the loop goes on for the recorder's drain alone."""
+        if self.exit_code is None:
+            self._closing = self._closing or 'stopped'
+            self.periodic.stop(self._ack_check)
+            self.exit_code = EXIT_INTERRUPTED
 
     def _close(self, code: int) -> None:
         self.periodic.stop(self._ack_check)
@@ -1135,7 +1152,7 @@ def override_gains(scenario: Scenario, vessel: str, method: str | None,
 
 def link_in_process(nodes: list[Any], post: Callable[[Callable[[bytes], None], bytes], None]
                     ) -> int:
-    """Deliver messages between the engine nodes of one process without DDS.
+    """Deliver messages between the nodes of one process without DDS.
 
     For every input of a node that another node of ``nodes`` publishes, the DDS subscription
     is dropped and the publisher hands each payload it publishes (the very bytes DDS carries)
@@ -1143,21 +1160,37 @@ def link_in_process(nodes: list[Any], post: Callable[[Callable[[bytes], None], b
     still published on DDS for every other subscriber (recorder, other processes), whose
     expected count is lowered by the in-process ones. Returns the number of links made.
 
+    Publishers are the engine nodes (their main output and further outputs); subscribers are
+    the engine nodes and any other node with ``inputs`` (its data subscriptions, which its
+    start-up check reads) and ``handlers`` (topic -> raw handler): a recorder hosted in a
+    ``vessel_nodes --record`` process.
+
     Fast DDS delivers to readers of the same participant synchronously in the publisher's
     thread and then wakes the wait set: measured here ~230 us of wall time per message, more
     than a delivery to another process; see docs/performance.md."""
-    by_topic = {n.publisher.topic_name: n for n in nodes if isinstance(n, EngineNode)}
+    sources: dict[str, tuple[EngineNode, Key | None]] = {}
+    for n in nodes:
+        if isinstance(n, EngineNode):
+            sources[n.publisher.topic_name] = (n, None)
+            for key in n.extra:
+                sources[key.topic] = (n, key)
     links = 0
     for node in nodes:
-        if not isinstance(node, EngineNode):
+        if not (hasattr(node, 'inputs') and hasattr(node, 'handlers')):
             continue
         for sub in list(node.inputs):
-            source = by_topic.get(sub.topic_name)
+            source, key = sources.get(sub.topic_name, (None, None))
             if source is None or source is node:
                 continue
             handler = node.handlers[sub.topic_name]
-            source.local_listeners.append(lambda data, h=handler: post(h, data))
-            source._expected -= 1
+            listener = lambda data, h=handler: post(h, data)   # noqa: E731
+            if key is None:
+                source.local_listeners.append(listener)
+                source._expected -= 1
+            else:
+                pub, encode, expected = source.extra[key]
+                source.extra_listeners[key.topic].append(listener)
+                source.extra[key] = (pub, encode, expected - 1)
             node.inputs.remove(sub)
             node.destroy_subscription(sub)
             links += 1

@@ -185,18 +185,24 @@ class RecorderNode(Node):
         window_ns = round(float(param('reorder_window_s', REORDER_WINDOW_S, 'messages are '
                                       'written in stamp order: each waits until one this much '
                                       'newer [s, simulated] arrived (or the bag closes)')) * 1e9)
+        #: the raw handler of each recorded topic, and its DDS subscriptions: in a
+        #: ``vessel_nodes --record`` process those of its own nodes' topics are replaced by
+        #: in-process deliveries (nodes.base.link_in_process), the start-up check reads the rest
+        self.handlers: dict[str, Callable[[bytes], None]] = {}
+        self.inputs: list[Any] = []
         for name, (type_name, _) in topics.items():
             msg_type = Odometry if type_name == ODOMETRY else WrenchStamped
             self.writer.add_topic(name, type_name)
             self.counts[name] = 0
             self.order[name] = StampOrder(window_ns)
-            self.create_subscription(msg_type, name, self._callback(name), DATA_QOS, raw=True)
+            self.handlers[name] = self._callback(name)
+            self.inputs.append(self.create_subscription(msg_type, name, self.handlers[name],
+                                                        DATA_QOS, raw=True))
         self.writer.add_topic(SCENARIO_TOPIC, STRING, QosPreset.TRANSIENT_LOCAL)
         string_cls = get_typestore(Stores.ROS2_JAZZY).types[STRING]
         self.writer.write(SCENARIO_TOPIC, 0, string_cls(data=text))
         self.writer.set_custom_data(SCENARIO_KEY, text)
         self.bag_path = Path(out)
-        self.subscriptions_data = list(self.subscriptions)
         self.barrier = StartBarrier(
             self, 0, scenario_digest(scenario) if scenario else None,
             finishers=run_finishers(scenario, run_node_count(scenario, True)) if scenario
@@ -272,7 +278,7 @@ class RecorderNode(Node):
         if self.exit_code is not None:
             return
         if not self.barrier.announced:          # join the run's start barrier when connected
-            self.barrier.update(not endpoint_gaps([], self.subscriptions_data))
+            self.barrier.update(not endpoint_gaps([], self.inputs))
         mismatch = self.barrier.mismatch_text()
         if mismatch is not None and self._t_last is None:
             self.close(EXIT_BAD_PARAMETER, mismatch)     # removes the empty bag
@@ -315,6 +321,15 @@ class RecorderNode(Node):
         if self.exit_code is None:
             self.exit_code = code
         self.barrier.announce_done()
+
+    def discard(self, code: int) -> None:
+        """The process never ran (a node of a ``vessel_nodes --record`` process failed to
+        start): remove the bag under way, leave an existing one at ``out`` as it was."""
+        if self.writer is not None:
+            self.writer.abort()
+            self.writer = None
+        if self.exit_code is None:
+            self.exit_code = code
 
     @property
     def finished(self) -> bool:

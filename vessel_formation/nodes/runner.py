@@ -30,12 +30,12 @@ from vessel_formation import dds_profile
 from vessel_formation.errors import ConfigError, ObserverFailure
 from vessel_formation.nodes.base import (
     EXIT_BAD_PARAMETER,
+    EXIT_INTERRUPTED,
     EXIT_OBSERVER_FAILED,
     StartupError,
     link_in_process,
 )
 
-EXIT_INTERRUPTED = 130
 #: how often [s] the lean loop takes what its quiet subscriptions hold (LeanLoop._sort_quiet)
 QUIET_S = 0.05
 #: set to 1 to log the lean loop's counters when a node process ends

@@ -17,8 +17,18 @@ Several vessels, each node in its own vessel's namespace (no ``__ns`` remap)::
     ros2 run vessel_formation vessel_nodes --vessels vessel_1,vessel_2 --ros-args \\
         --params-file P.yaml
 
+With ``--record`` the process hosts the run's ``recorder`` too (its parameters ``out``,
+``force`` ... as for the ``recorder`` executable): the messages of the process's own nodes
+reach it in process, the other vessels' over DDS, and every topic is still published on DDS.
+The bag is the one a recorder process of its own writes; SIGINT/SIGTERM stop the vessel nodes
+at once and let the recorder drain and close its bag (exit 130)::
+
+    ros2 run vessel_formation vessel_nodes --vessels vessel_2,vessel_3 --record --ros-args \\
+        --params-file P.yaml -p out:=BAG
+
 ``faults.kill`` of any of its nodes kills the whole process (as a crash would): with
-``--vessels``, every vessel of the process.
+``--vessels``, every vessel of the process (and with ``--record`` the recorder:
+``run_plan`` then keeps the recorder in a process of its own).
 """
 from __future__ import annotations
 
@@ -28,7 +38,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from vessel_formation.errors import ConfigError
-from vessel_formation.nodes.base import EXIT_BAD_PARAMETER, StartupError
+from vessel_formation.nodes.base import EXIT_BAD_PARAMETER, EXIT_INTERRUPTED, StartupError
 from vessel_formation.nodes.disturbance_injector import DisturbanceInjectorNode
 from vessel_formation.nodes.formation_controller import FormationControllerNode
 from vessel_formation.nodes.observer import ObserverNode
@@ -47,7 +57,42 @@ def build_parser() -> argparse.ArgumentParser:
                     'several (--vessels) in one process; ROS arguments follow --ros-args.')
     p.add_argument('--vessels', metavar='V1,V2', help='run these vessels\' nodes, each in '
                    'the namespace /<vessel> (then give no __ns remap)')
+    p.add_argument('--record', action='store_true', help='with --vessels: host the run\'s '
+                   'recorder too (parameters out, force, ... as for the recorder executable); '
+                   'its own nodes\' messages reach it in process')
     return p
+
+
+def with_recorder(factories: Sequence[Callable[[], Any]]
+                  ) -> tuple[list[Callable[[], Any]], Callable[[Any], None]]:
+    """The factories with the recorder's first (its parameters are checked before any
+    vessel node exists), and the ``on_exit`` that closes its bag -- or discards it when a
+    later node failed to start, so a process that never ran leaves no bag."""
+    from vessel_formation.nodes.recorder import RecorderNode
+
+    made = [0]
+
+    def count(factory: Callable[[], Any]) -> Callable[[], Any]:
+        def make() -> Any:
+            node = factory()
+            if getattr(node, 'kill_at_ns', None) is not None:
+                name = node.get_fully_qualified_name()
+                node.destroy_node()
+                raise StartupError(f'--record: faults.kill ends {name}, and with it this '
+                                   'process and its recorder; record in a process of its '
+                                   'own (run_formation.sh --recorder own)')
+            made[0] += 1
+            return node
+        return make
+
+    def on_exit(node: Any) -> None:
+        if not isinstance(node, RecorderNode):
+            return
+        if made[0] < len(factories) + 1:
+            node.discard(EXIT_BAD_PARAMETER)
+        else:
+            node.close(EXIT_INTERRUPTED, 'stopped')
+    return [count(RecorderNode)] + [count(f) for f in factories], on_exit
 
 
 def group_factories(vessels: Sequence[str]) -> list[Callable[[], Any]]:
@@ -84,6 +129,10 @@ def main(args: Any = None) -> int:
     except SystemExit as stop:                 # --help (0), or a usage error (2)
         return int(stop.code or 0)
     if opts.vessels is None:                    # one vessel: the namespace names it
+        if opts.record:
+            print('error: --record: only with --vessels (the recorder joins a group '
+                  'process)', file=sys.stderr)
+            return EXIT_BAD_PARAMETER
         return run_nodes(list(VESSEL_NODES), args)
     try:
         vessels = parse_vessels(opts.vessels)
@@ -92,7 +141,10 @@ def main(args: Any = None) -> int:
     except ConfigError as err:
         print(f'error: {err}', file=sys.stderr)
         return EXIT_BAD_PARAMETER
-    return run_nodes(group_factories(vessels), args)
+    if not opts.record:
+        return run_nodes(group_factories(vessels), args)
+    factories, on_exit = with_recorder(group_factories(vessels))
+    return run_nodes(factories, args, on_exit=on_exit, drain_on_signal=True)
 
 
 if __name__ == '__main__':

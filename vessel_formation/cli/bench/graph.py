@@ -72,13 +72,28 @@ def process_of(scenario: Any, process_per: str, processes: int | None = None
     return {v: i for i, block in enumerate(vessel_blocks(vessels, count)) for v in block}
 
 
-def process_count(scenario: Any, process_per: str) -> int:
-    """Processes of a recorded multi-process run, the recorder's included."""
+def recorder_process(scenario: Any, process_per: str, processes: int | None = None
+                     ) -> int | None:
+    """The vessel_nodes process (:func:`process_of`'s index) that hosts the recorder of a
+    ``run_formation.sh --out`` run with the default ``--recorder``; None: a process of its
+    own (``run_plan.recorder_in_group``)."""
+    from vessel_formation.cli.run_plan import recorder_in_group
+
+    if not recorder_in_group(scenario, process_per=process_per, recording_here=True,
+                             split=False):
+        return None
+    return max(process_of(scenario, process_per, processes).values())
+
+
+def process_count(scenario: Any, process_per: str, processes: int | None = None) -> int:
+    """Processes of a recorded multi-process run, the recorder's included (none of its own
+    where a group process hosts it)."""
     from vessel_formation.lockstep import ENGINES
 
     if process_per == 'node':
         return len(ENGINES) * len(scenario.vessels) + 1
-    return len(set(process_of(scenario, process_per).values())) + 1
+    own = int(recorder_process(scenario, process_per, processes) is None)
+    return len(set(process_of(scenario, process_per, processes).values())) + own
 
 
 def dds_deliveries_per_step(scenario: Any, process_per: str, processes: int | None = None
@@ -86,16 +101,20 @@ def dds_deliveries_per_step(scenario: Any, process_per: str, processes: int | No
     """The deliveries of a step that cross a process boundary, so pay the DDS transport:
     all of them with one process per node; with one process per vessel or group, all but
     those between nodes of one process (handed over in process,
-    ``nodes.base.link_in_process``): the recorder's, and a group's edges to other groups."""
+    ``nodes.base.link_in_process``): the recorder's -- but those of the vessels of the group
+    process that hosts it -- and a group's edges to other groups."""
     from vessel_formation.lockstep import scenario_engines
 
     total = deliveries_per_step(scenario, recording=True)
     if process_per == 'node':
         return total
     where = process_of(scenario, process_per, processes)
-    own = sum(1 for e in scenario_engines(scenario) for key in e.inboxes
+    engines = scenario_engines(scenario)
+    own = sum(1 for e in engines for key in e.inboxes
               if where[key.vessel] == where[e.vessel])
-    return total - own
+    host = recorder_process(scenario, process_per, processes)
+    recorded_here = sum(1 for e in engines if host is not None and where[e.vessel] == host)
+    return total - own - recorded_here
 
 
 def graph_run(scenario_file: Path, duration: float | None, domain: int, *,
