@@ -147,10 +147,14 @@ def test_dds_deliveries_count_only_what_crosses_a_process() -> None:
     """The paper graph: 34 deliveries a step (12 to the recorder, 22 between nodes). With one
     process per vessel the 18 between a vessel's own nodes go in process; what stays on DDS
     is the recorder's 12 plus the leader's odometry to both followers' controllers and the
-    followers' to each other's (4)."""
+    followers' to each other's (4). With groups, the recorder is in the last group process."""
     from pathlib import Path
 
-    from vessel_formation.cli.bench.graph import dds_deliveries_per_step, deliveries_per_step
+    from vessel_formation.cli.bench.graph import (
+        dds_deliveries_per_step,
+        deliveries_per_step,
+        process_count,
+    )
     from vessel_formation.scenario import load_scenario
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / 'config' / 'paper_formation.yaml')
@@ -163,11 +167,21 @@ def test_dds_deliveries_count_only_what_crosses_a_process() -> None:
     cross = sum(1 for e in scenario_engines(sc) for key in e.inboxes
                 if {key.vessel, e.vessel} == {'vessel_1', 'vessel_2'})
     assert cross >= 1
-    assert dds_deliveries_per_step(sc, 'group', processes=2) == 16 - cross
-    assert dds_deliveries_per_step(sc, 'group', processes=3) == 16
-    # one process: only the recorder's deliveries cross a process boundary
-    assert dds_deliveries_per_step(sc, 'group', processes=1) == 34 - deliveries_per_step(
-        sc, recording=False)
+    # the recorder runs in the last group process: the 4 outputs of its vessels reach it in
+    # process too
+    assert dds_deliveries_per_step(sc, 'group', processes=2) == 16 - cross - 4
+    assert dds_deliveries_per_step(sc, 'group', processes=3) == 16 - 4
+    # one process, the recorder's too: nothing crosses a process boundary
+    assert dds_deliveries_per_step(sc, 'group', processes=1) == 0
+    assert process_count(sc, 'group', processes=1) == 1
+    assert process_count(sc, 'group', processes=3) == 3 and process_count(sc, 'vessel') == 4
+    # ... unless the scenario kills a node (run_plan then keeps the recorder on its own)
+    from dataclasses import replace
+
+    from vessel_formation.faults import NodeKill
+    killed = replace(sc, faults=replace(sc.faults, kill=(NodeKill('/vessel_2/observer', 1.0),)))
+    assert dds_deliveries_per_step(killed, 'group', processes=3) == 16
+    assert process_count(killed, 'group', processes=3) == 4
 
 
 def test_transport_estimate_is_cores_over_dds_deliveries_times_pair_cost() -> None:

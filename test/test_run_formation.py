@@ -160,6 +160,36 @@ def test_sigint_stops_every_node_and_leaves_a_valid_bag(tmp_path: Path, ros_doma
     assert min(n.values()) > 200          # it had got past t = 2 s on every vessel
 
 
+@pytest.mark.timeout(graph_timeout(2.0, processes=True, extra_s=5.0))
+def test_sigint_with_the_recorder_in_a_group_process_leaves_a_complete_bag(
+        tmp_path: Path, ros_domain: int) -> None:
+    """--process-per group, the recorder in the second group process: SIGINT mid-run stops
+    its vessel nodes at once while the recorder drains what is queued and closes the bag
+    (exit 130, nothing left running); the bag is readable, every topic's stamps are the
+    sample grid without gaps, and no topic ends more than the reorder window before another."""
+    from vessel_formation.nodes.recorder import REORDER_WINDOW_S
+
+    env, tag = _tagged_env(ros_domain)
+    out = tmp_path / 'cut'
+    with _started([str(PAPER), '--duration', '600', '--out', str(out), '--process-per',
+                   'group', '--processes', '2'], env, tag) as proc:
+        _wait_progress(ros_domain, proc, out=out)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate()
+    assert proc.returncode == 130, err[-3000:]
+    assert 'vessel_nodes vessel_3 --record failed (exit 130)' in err, err[-3000:]
+    assert '[recorder]: stopped: wrote' in err, err[-3000:]
+    run = read_run_bag(out)                 # complete and valid after the interruption
+    period_ns = 10_000_000                  # the paper scenario's 100 Hz
+    ends = []
+    for v, track in run.tracks.items():
+        assert track.stamp_ns.size > 200, v     # it had got past t = 2 s on every vessel
+        for stamps in (track.stamp_ns, *track.role_stamps.values()):
+            assert np.array_equal(stamps, np.arange(stamps.size) * period_ns), v
+            ends.append(int(stamps[-1]))
+    assert max(ends) - min(ends) <= REORDER_WINDOW_S * 1e9 + period_ns, ends
+
+
 def _wait_started(out: Path, proc: subprocess.Popen) -> None:
     """Block until the recorder's growing bag (``out``.partial-*) has taken a chunk of data, so
     the graph is past its start barrier. A probe subscribing to a graph topic *during* start-up
@@ -385,3 +415,47 @@ def test_run_plan_groups_contiguous_blocks_of_the_scenario_order(tmp_path: Path)
     with pytest.raises(ConfigError, match='only with --process-per group'):
         plan(scenario, duration_s=None, mode='lockstep', rate_factor=1.0,
              input_timeout_s=10.0, recording=True, process_per='vessel', processes=2)
+
+
+def test_run_plan_puts_the_recorder_in_the_last_group_process_where_it_can(
+        tmp_path: Path) -> None:
+    """An unsplit --process-per group run that records here: the last group process hosts the
+    recorder (`--record`); --recorder own, a split run, faults.kill, another --process-per or
+    no recorder here keep it in a process of its own; asking for `group` where it cannot be
+    is an error naming the reason."""
+    from vessel_formation.cli.run_plan import plan
+    from vessel_formation.errors import ConfigError
+
+    def lines(scenario: Path = PAPER, **kw: object) -> list[str]:
+        return plan(scenario, duration_s=None, mode='lockstep', rate_factor=1.0,
+                    input_timeout_s=10.0, recording=True, **kw)[1]
+
+    group = {'process_per': 'group', 'processes': 2}
+    assert lines(**group, recording_here=True) == [
+        '/ vessel_nodes --vessels vessel_1,vessel_2',
+        '/ vessel_nodes --vessels vessel_3 --record']
+    assert lines(**group, recording_here=True, recorder='group') == lines(
+        **group, recording_here=True)
+    plain = ['/ vessel_nodes --vessels vessel_1,vessel_2', '/ vessel_nodes --vessels vessel_3']
+    assert lines(**group, recording_here=True, recorder='own') == plain
+    assert lines(**group) == plain                               # --remote-recorder
+    assert lines(**group, recording_here=True, vessels=['vessel_1', 'vessel_2', 'vessel_3']
+                 ) == plain                                      # a split run
+    assert not any('--record' in ln for ln in lines(process_per='vessel', recording_here=True))
+    killed = tmp_path / 'killed.yaml'
+    text = PAPER.read_text(encoding='utf-8')
+    assert '\nfaults:' not in text
+    killed.write_text(text + '\nfaults:\n  kill:\n    - {node: /vessel_1/observer, at_s: 1.0}\n',
+                      encoding='utf-8')
+    assert lines(killed, **group, recording_here=True) == plain
+    for kw, match in (({**group, 'recorder': 'group'}, 'needs the recorder on this host'),
+                      ({'process_per': 'vessel', 'recorder': 'group', 'recording_here': True},
+                       'only with --process-per group'),
+                      ({**group, 'recorder': 'group', 'recording_here': True,
+                        'vessels': ['vessel_1', 'vessel_2']}, 'not in a split run'),
+                      ({**group, 'recorder': 'elsewhere', 'recording_here': True},
+                       'must be one of own, group')):
+        with pytest.raises(ConfigError, match=match):
+            lines(**kw)
+    with pytest.raises(ConfigError, match='not with faults.kill'):
+        lines(killed, **group, recorder='group', recording_here=True)

@@ -186,31 +186,58 @@ def test_one_process_per_node_at_n9_starts_and_equals_simulate(tmp_path: Path,
             assert np.array_equal(getattr(got.tracks[v], f), getattr(track, f)), (v, f)
 
 
-@pytest.mark.parametrize(('n', 'modes'), [(3, ('vessel', 'node')),
-                                          (6, ('vessel', 'node', 'group'))])
+def raw_messages(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
+    """Every topic's (log time, serialized message) in the bag's order."""
+    from rosbags.rosbag2 import Reader
+
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    with Reader(bag) as reader:
+        for conn, stamp, data in reader.messages():
+            out.setdefault(conn.topic, []).append((stamp, bytes(data)))
+    return out
+
+
+#: run_formation.sh options of each mode of the test below (group: two processes, the recorder
+#: in the second by default; group_own: the recorder in a process of its own)
+MODE_ARGS = {'node': ['--process-per', 'node'], 'vessel': ['--process-per', 'vessel'],
+             'group': ['--process-per', 'group', '--processes', '2'],
+             'group_own': ['--process-per', 'group', '--processes', '2', '--recorder', 'own']}
+
+
+@pytest.mark.parametrize(('n', 'modes'), [(3, ('vessel', 'node', 'group')),
+                                          (6, ('vessel', 'node', 'group', 'group_own'))])
 def test_per_vessel_per_group_and_per_node_give_identical_bags(
         tmp_path: Path, ros_domain: int, n: int, modes: tuple[str, ...]) -> None:
     """`vessel_nodes` passes messages between the nodes of its process in process (and still
-    publishes every topic on DDS): the bag of one process per vessel, and at N = 6 of two
-    processes of three vessels each (`--process-per group --processes 2`: a ring edge and
-    every vessel's own topics in process, the other edges across), is the one-process-per-
-    node bag and `simulate`'s, bit for bit, every topic complete."""
+    publishes every topic on DDS): the bag of one process per vessel, and of two group
+    processes (`--process-per group --processes 2`: at N = 6 three vessels each, a ring edge
+    and every vessel's own topics in process, the other edges across), with the recorder in
+    the second group process (its vessels' topics reach it in process, the others' over DDS)
+    or at N = 6 in one of its own, is the one-process-per-node bag and `simulate`'s, every
+    topic's messages byte for byte, every topic complete."""
     scenario = tmp_path / f'n{n}.yaml'
     assert generate.main(['--n', str(n), '--duration', '1', '--out', str(scenario)]) == 0
-    env = _local_env(ros_domain)
+    env = dict(_local_env(ros_domain), VESSEL_FORMATION_LOOP_STATS='1')   # loop counters
     bags = {}
     for mode in modes:
         out = bags[mode] = tmp_path / mode
-        extra = ['--processes', '2'] if mode == 'group' else []
         proc = subprocess.run(['bash', str(SCRIPT), str(scenario), '--out', str(out),
-                               '--process-per', mode, *extra, '--startup-timeout', '600',
+                               *MODE_ARGS[mode], '--startup-timeout', '600',
                                '--timeout', '120'], env=env, capture_output=True, text=True,
                               timeout=1800, stdin=subprocess.DEVNULL)
         assert proc.returncode == 0, proc.stderr[-3000:]
+        # where the recorder ran: its process's loop (the recorder its first node) has
+        # in-process links only when it shares the process with vessels
+        links = re.findall(r'\[recorder\]: lean loop: .* \((\d+) in-process links\)',
+                           proc.stderr)
+        assert len(links) == 1, proc.stderr[-3000:]
+        assert (int(links[0]) > 0) == (mode == 'group'), (mode, links)
     bags['simulate'] = tmp_path / 'simulate'
     assert simulate.main([str(scenario), '--out', str(bags['simulate']), '--quiet']) == 0
     want = read_run_bag(bags['node'])
     assert len(want.tracks) == n
+    raw = raw_messages(bags['node'])
+    assert len(raw) == 4 * n + 1                    # every vessel's 4 topics and the scenario
     for mode in (*modes, 'simulate'):
         got = read_run_bag(bags[mode])
         assert set(got.tracks) == set(want.tracks), mode
@@ -218,6 +245,7 @@ def test_per_vessel_per_group_and_per_node_give_identical_bags(
             assert got.tracks[v].stamp_ns.size == 101, (mode, v)
             for f in FIELDS:
                 assert np.array_equal(getattr(got.tracks[v], f), getattr(track, f)), (mode, v, f)
+        assert raw_messages(bags[mode]) == raw, mode
 
 
 def test_vessel_nodes_with_bad_vessels_starts_nothing(tmp_path: Path, ros_domain: int) -> None:
@@ -243,6 +271,41 @@ def test_vessel_nodes_with_bad_vessels_starts_nothing(tmp_path: Path, ros_domain
         proc = run(*args)
         assert proc.returncode == 2 and problem in proc.stderr, (args, proc.stderr)
         assert 'ready' not in proc.stderr and 'Traceback' not in proc.stderr, proc.stderr
+
+
+def test_vessel_nodes_record_with_bad_input_starts_nothing(tmp_path: Path,
+                                                          ros_domain: int) -> None:
+    """`vessel_nodes --record`: without --vessels, without `out`, onto an existing bag, with a
+    node of the process to be killed (faults.kill would take the recorder along) or a vessel
+    the scenario lacks: exit 2 naming the problem, no node connected, no bag written (an
+    existing one left as it was)."""
+    env = _local_env(ros_domain)
+    exe = [sys.executable, '-m', 'vessel_formation.nodes.vessel_nodes']
+    killed = tmp_path / 'killed.yaml'
+    killed.write_text(PAPER.read_text(encoding='utf-8') + '\nfaults:\n  kill:\n'
+                      '    - {node: /vessel_2/observer, at_s: 1.0}\n', encoding='utf-8')
+    bag, existing = tmp_path / 'bag', tmp_path / 'existing'
+    existing.mkdir()
+    (existing / 'metadata.yaml').write_text('kept\n', encoding='utf-8')
+
+    def ros(scenario: Path = PAPER, out: Path | None = bag) -> list[str]:
+        return ['--ros-args', '-p', f'scenario_file:={scenario}', '-p',
+                'startup_timeout_s:=60.0', *(['-p', f'out:={out}'] if out else [])]
+
+    for args, problem in (
+            (('--record', *ros()), '--record: only with --vessels'),
+            (('--vessels', 'vessel_1', '--record', *ros(out=None)), 'parameter out: required'),
+            (('--vessels', 'vessel_1', '--record', *ros(out=existing)), 'exists already'),
+            (('--vessels', 'vessel_1,vessel_2', '--record', *ros(killed)),
+             '--record: faults.kill ends /vessel_2/observer'),
+            (('--vessels', 'vessel_1,vessel_9', '--record', *ros()), 'vessel_9 not a vessel of'),
+            (('--vessels', 'vessel_1', '--record=yes', *ros()), 'ignored explicit argument')):
+        proc = subprocess.run([*exe, *args], env=env, capture_output=True, text=True,
+                              timeout=120, stdin=subprocess.DEVNULL)
+        assert proc.returncode == 2 and problem in proc.stderr, (args, proc.stderr)
+        assert 'ready' not in proc.stderr and 'Traceback' not in proc.stderr, proc.stderr
+        assert not bag.exists() and not list(tmp_path.glob('*.partial-*')), args
+        assert (existing / 'metadata.yaml').read_text(encoding='utf-8') == 'kept\n'
 
 
 def test_mismatched_scenario_digests_fail_fast_naming_both(tmp_path: Path,
@@ -293,6 +356,16 @@ def test_unknown_process_per_and_a_run_too_large_for_memory_start_nothing(
                           '--processes', '2', '--out', str(out)], env=env, capture_output=True,
                          text=True, timeout=120)
     assert bad.returncode == 2 and '--processes: only with --process-per group' in bad.stderr
+    for args, problem in ((['--process-per', 'group', '--recorder', 'elsewhere', '--out',
+                            str(out)], "--recorder: must be one of own, group (got 'elsewhere')"),
+                          (['--process-per', 'vessel', '--recorder', 'group', '--out', str(out)],
+                           '--recorder: only with --process-per group'),
+                          (['--process-per', 'group', '--recorder', 'group'],
+                           '--recorder: needs the recorder on this host (--out)')):
+        bad = subprocess.run(['bash', str(SCRIPT), str(PAPER), *args], env=env,
+                             capture_output=True, text=True, timeout=120)
+        assert bad.returncode == 2 and problem in bad.stderr, (args, bad.stderr)
+        assert not out.exists() and 'ready' not in bad.stderr
     for processes, problem in (('0', 'must be an integer >= 1'),
                                ('4', 'more processes than the 3 vessels')):
         bad = subprocess.run(['bash', str(SCRIPT), str(PAPER), '--process-per', 'group',

@@ -208,6 +208,11 @@ class RecorderNode(Node):
             finishers=run_finishers(scenario, run_node_count(scenario, True)) if scenario
             else None)
         self.exit_code: int | None = None
+        #: hosted in a ``vessel_nodes --record`` process: once connected, take the DDS inputs
+        #: every runner.QUIET_S outside the wait set (:meth:`quiet_subscriptions`), or each
+        #: message of another process would wake the shared loop, which is on the lock-step's
+        #: critical path; the deep DATA history keeps what waits
+        self.quiet_inputs = False
         self._t_start = self._now()
         self._t_last: float | None = None
         self._wall_first_ns: int | None = None      # wall time of the first/last message,
@@ -223,6 +228,12 @@ class RecorderNode(Node):
         if self._stopping is None:
             self._stopping = self._now()
             self._stop_code = EXIT_OK if completed else EXIT_INTERRUPTED
+
+    def quiet_subscriptions(self) -> list[Any]:
+        """Lean-loop hint: with ``quiet_inputs``, the DDS data subscriptions once connected
+        (messages may be taken up to ``runner.QUIET_S`` late: the bag is written in stamp
+        order whatever the arrival, and the watchdog counts in seconds)."""
+        return list(self.inputs) if self.quiet_inputs and self.barrier.announced else []
 
     def poll(self) -> float:
         """Lean-loop hook: run the watchdog when due; seconds until the next check."""

@@ -92,7 +92,11 @@ def with_recorder(factories: Sequence[Callable[[], Any]]
             node.discard(EXIT_BAD_PARAMETER)
         else:
             node.close(EXIT_INTERRUPTED, 'stopped')
-    return [count(RecorderNode)] + [count(f) for f in factories], on_exit
+    def recorder() -> Any:
+        node = RecorderNode()
+        node.quiet_inputs = True
+        return node
+    return [count(recorder)] + [count(f) for f in factories], on_exit
 
 
 def group_factories(vessels: Sequence[str]) -> list[Callable[[], Any]]:
