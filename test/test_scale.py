@@ -303,7 +303,8 @@ def test_vessel_nodes_record_with_bad_input_starts_nothing(tmp_path: Path,
         proc = subprocess.run([*exe, *args], env=env, capture_output=True, text=True,
                               timeout=120, stdin=subprocess.DEVNULL)
         assert proc.returncode == 2 and problem in proc.stderr, (args, proc.stderr)
-        assert 'ready' not in proc.stderr and 'Traceback' not in proc.stderr, proc.stderr
+        assert not re.search(r'\bready\b', proc.stderr), proc.stderr
+        assert 'Traceback' not in proc.stderr, proc.stderr
         assert not bag.exists() and not list(tmp_path.glob('*.partial-*')), args
         assert (existing / 'metadata.yaml').read_text(encoding='utf-8') == 'kept\n'
 

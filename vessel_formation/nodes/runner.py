@@ -38,6 +38,9 @@ from vessel_formation.nodes.base import (
 
 #: how often [s] the lean loop takes what its quiet subscriptions hold (LeanLoop._sort_quiet)
 QUIET_S = 0.05
+#: the longest [s] the lean loop hands over in-process messages before it takes what DDS
+#: brought (LeanLoop.spin_once)
+LOCAL_SLICE_S = 0.001
 #: set to 1 to log the lean loop's counters when a node process ends
 LOOP_STATS_VAR = 'VESSEL_FORMATION_LOOP_STATS'
 
@@ -94,7 +97,8 @@ class LeanLoop:
 
     def spin_once(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for messages or requests (not at all while in-process
-        messages are queued), then handle all that are ready and drain the in-process queue."""
+        messages are queued), then handle all that are ready and the in-process queue (for up
+        to LOCAL_SLICE_S)."""
         ws = self._ws
         stats = self.stats
         now = time.monotonic()
@@ -130,10 +134,17 @@ class LeanLoop:
         local = self._local
         if stats['dds_taken'] == taken_before and not served and not local:
             stats['empty_wakeups'] += 1
-        while local:                       # FIFO, as DDS would deliver them
+        # FIFO, as DDS would deliver them; for at most LOCAL_SLICE_S, then back to the wait
+        # set (at once: the queue is not empty): a vessel whose inputs are all in process (a
+        # leader) would otherwise run its whole run in one drain while the process's other
+        # nodes' DDS inputs wait, and with them the other processes
+        deadline = time.monotonic() + LOCAL_SLICE_S
+        while local:
             handler, data = local.popleft()
             stats['in_process'] += 1
             handler(data)
+            if time.monotonic() >= deadline:
+                break
 
     def run(self) -> None:
         """Spin until every node reports ``finished`` or the context shuts down."""
