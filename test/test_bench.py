@@ -154,6 +154,7 @@ def test_dds_deliveries_count_only_what_crosses_a_process() -> None:
         dds_deliveries_per_step,
         deliveries_per_step,
         process_count,
+        process_of,
     )
     from vessel_formation.scenario import load_scenario
 
@@ -161,15 +162,13 @@ def test_dds_deliveries_count_only_what_crosses_a_process() -> None:
     assert deliveries_per_step(sc, recording=True) == 34
     assert dds_deliveries_per_step(sc, 'node') == 34
     assert dds_deliveries_per_step(sc, 'vessel') == 16
-    # vessel_1 and vessel_2 share a process: vessel_2's controller takes vessel_1's odometry
-    # in process, and so would a leader's controller any follower's of its block
-    from vessel_formation.lockstep import scenario_engines
-    cross = sum(1 for e in scenario_engines(sc) for key in e.inboxes
-                if {key.vessel, e.vessel} == {'vessel_1', 'vessel_2'})
-    assert cross >= 1
-    # the recorder runs in the last group process: the 4 outputs of its vessels reach it in
-    # process too
-    assert dds_deliveries_per_step(sc, 'group', processes=2) == 16 - cross - 4
+    # the recorder runs in the last group process, which has the larger block (vessel_1 |
+    # vessel_2, vessel_3): what crosses is the leader's 4 topics to the recorder and its
+    # odometry to both followers' controllers
+    assert process_of(sc, 'group', processes=2) == {'vessel_1': 0, 'vessel_2': 1,
+                                                    'vessel_3': 1}
+    assert dds_deliveries_per_step(sc, 'group', processes=2) == 4 + 2
+    # one vessel per process: as one process per vessel, but the recorder's 4 of vessel_3
     assert dds_deliveries_per_step(sc, 'group', processes=3) == 16 - 4
     # one process, the recorder's too: nothing crosses a process boundary
     assert dds_deliveries_per_step(sc, 'group', processes=1) == 0
@@ -181,6 +180,8 @@ def test_dds_deliveries_count_only_what_crosses_a_process() -> None:
     from vessel_formation.faults import NodeKill
     killed = replace(sc, faults=replace(sc.faults, kill=(NodeKill('/vessel_2/observer', 1.0),)))
     assert dds_deliveries_per_step(killed, 'group', processes=3) == 16
+    assert process_of(killed, 'group', processes=2) == {'vessel_1': 0, 'vessel_2': 0,
+                                                        'vessel_3': 1}
     assert process_count(killed, 'group', processes=3) == 4
 
 

@@ -404,6 +404,10 @@ def test_run_plan_groups_contiguous_blocks_of_the_scenario_order(tmp_path: Path)
                 input_timeout_s=10.0, recording=True, process_per='group',
                 processes=2)[0]['/vessel_1/vessel_sim'] == params['/vessel_1/vessel_sim']
     assert vessel_blocks(list('abcde'), 2) == [list('abc'), list('de')]
+    # the last block hosts the recorder: 1.4 times the others' share
+    assert [[len(x) for x in vessel_blocks([str(i) for i in range(n)], p, recorder_last=True)]
+            for n, p in ((12, 2), (24, 2), (12, 3), (3, 3), (2, 2), (1, 1))] == [
+        [5, 7], [10, 14], [4, 3, 5], [1, 1, 1], [1, 1], [1]]
     assert plan(scenario, duration_s=None, mode='lockstep', rate_factor=1.0,
                 input_timeout_s=10.0, recording=True, process_per='group', processes=2)[0][
         '/**']['ros__parameters']['startup_timeout_s'] == 40.0     # 5 s x (7 + 1)
@@ -430,9 +434,11 @@ def test_run_plan_puts_the_recorder_in_the_last_group_process_where_it_can(
                     input_timeout_s=10.0, recording=True, **kw)[1]
 
     group = {'process_per': 'group', 'processes': 2}
+    # the recorder's process takes the larger block: its vessels' topics cost it less than
+    # the others' DDS writes to it cost theirs (run_plan.RECORDER_REMOTE_COST)
     assert lines(**group, recording_here=True) == [
-        '/ vessel_nodes --vessels vessel_1,vessel_2',
-        '/ vessel_nodes --vessels vessel_3 --record']
+        '/ vessel_nodes --vessels vessel_1',
+        '/ vessel_nodes --vessels vessel_2,vessel_3 --record']
     assert lines(**group, recording_here=True, recorder='group') == lines(
         **group, recording_here=True)
     plain = ['/ vessel_nodes --vessels vessel_1,vessel_2', '/ vessel_nodes --vessels vessel_3']

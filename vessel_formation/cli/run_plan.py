@@ -45,16 +45,34 @@ def group_count(vessels: int, processes: int | None = None) -> int:
     return processes or min(default_processes(), max(1, vessels))
 
 
-def vessel_blocks(vessels: Sequence[str], processes: int) -> list[list[str]]:
+#: the recorder's process takes this many times the others' share of the vessels: each vessel
+#: in it hands its 4 topics to the recorder in process instead of over DDS (N = 12, P = 2: 23
+#: DDS deliveries a step at 5 + 7 vessels against 27 at 6 + 6; measured, docs/performance.md
+#: "The recorder in a group process": both processes' CPU 27-30 s against 33 s for 4000
+#: steps, and the CPU a DDS write costs a vessel's process is about what recording costs the
+#: recorder's: 1.4 from py-spy of the two processes)
+RECORDER_REMOTE_COST = 1.4
+
+
+def vessel_blocks(vessels: Sequence[str], processes: int, *,
+                  recorder_last: bool = False) -> list[list[str]]:
     """``vessels`` in ``processes`` contiguous blocks of their order, as equal as possible
     (the first ``len % processes`` one larger): on a ring, or any graph whose neighbours are
-    near in the scenario's order, that leaves the fewest edges between processes."""
-    size, extra = divmod(len(vessels), processes)
+    near in the scenario's order, that leaves the fewest edges between processes.
+
+    ``recorder_last``: the last process hosts the recorder; it gets ``RECORDER_REMOTE_COST``
+    times the others' share of the vessels (12 vessels in 2: 5 and 7; 24: 10 and 14)."""
+    n = len(vessels)
+    if recorder_last and processes > 1:
+        last = min(n - (processes - 1), max(1, round(
+            n * RECORDER_REMOTE_COST / (processes - 1 + RECORDER_REMOTE_COST))))
+        return vessel_blocks(vessels[:n - last], processes - 1) + [list(vessels[n - last:])]
+    size, extra = divmod(n, processes)
     out, i = [], 0
     for b in range(processes):
-        n = size + (b < extra)
-        out.append(list(vessels[i:i + n]))
-        i += n
+        k = size + (b < extra)
+        out.append(list(vessels[i:i + k]))
+        i += k
     return [block for block in out if block]
 
 
@@ -150,7 +168,7 @@ def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_facto
     params[f'/{clock_vessel}/vessel_sim'] = {'ros__parameters': {'publish_clock': True}}
     if process_per == 'group':
         nodes = [f'/ vessel_nodes --vessels {",".join(block)}'
-                 for block in vessel_blocks(here, groups)]
+                 for block in vessel_blocks(here, groups, recorder_last=in_group)]
         if in_group:
             nodes[-1] += ' --record'
     else:

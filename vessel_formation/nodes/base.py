@@ -554,6 +554,8 @@ class EngineNode(Node):
         self._encode, msg_type = self._encoder(out)
         self._fields, self._encode_fields, self._seen = self._codec(out)
         self.publisher = self.create_publisher(msg_type, out.topic, DATA_QOS)
+        #: its topic (``Publisher.topic_name`` asks rcl on every call: 2 % of a group process)
+        self._topic = self.publisher.topic_name
         realtime = self.mode == 'realtime'
         self._expected = expected_subscribers(self.scenario, out, recording=self.recording,
                                               realtime=realtime) + self.extra_subscribers
@@ -798,7 +800,7 @@ class EngineNode(Node):
             try:
                 # in-process subscribers take the value decoded from these very bytes
                 # (_DECODED) without parsing them: their frames are the publisher's own
-                _DECODED[self.publisher.topic_name] = (data, self._seen(*fields))
+                _DECODED[self._topic] = (data, self._seen(*fields))
             except Rejected:
                 pass                           # each subscriber decodes it and says why
             self._out(data)

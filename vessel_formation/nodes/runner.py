@@ -40,7 +40,7 @@ from vessel_formation.nodes.base import (
 QUIET_S = 0.05
 #: the longest [s] the lean loop hands over in-process messages before it takes what DDS
 #: brought (LeanLoop.spin_once)
-LOCAL_SLICE_S = 0.001
+LOCAL_SLICE_S = 0.02
 #: set to 1 to log the lean loop's counters when a node process ends
 LOOP_STATS_VAR = 'VESSEL_FORMATION_LOOP_STATS'
 

@@ -62,14 +62,17 @@ def deliveries_per_step(scenario: Any, *, recording: bool) -> int:
 
 def process_of(scenario: Any, process_per: str, processes: int | None = None
                ) -> dict[str, int]:
-    """Which vessel_nodes process each vessel's nodes run in (``run_plan``'s blocks;
-    ``processes``: of a group run, default ``run_plan``'s)."""
-    from vessel_formation.cli.run_plan import group_count, vessel_blocks
+    """Which vessel_nodes process each vessel's nodes run in (``run_plan``'s blocks of a
+    ``run_formation.sh --out`` run; ``processes``: of a group run, default ``run_plan``'s)."""
+    from vessel_formation.cli.run_plan import group_count, recorder_in_group, vessel_blocks
 
     vessels = list(scenario.vessels)
     count = (len(vessels) if process_per == 'vessel'
              else group_count(len(vessels), processes))
-    return {v: i for i, block in enumerate(vessel_blocks(vessels, count)) for v in block}
+    hosted = recorder_in_group(scenario, process_per=process_per, recording_here=True,
+                               split=False)
+    return {v: i for i, block in enumerate(vessel_blocks(vessels, count, recorder_last=hosted))
+            for v in block}
 
 
 def recorder_process(scenario: Any, process_per: str, processes: int | None = None
