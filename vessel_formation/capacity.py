@@ -21,9 +21,10 @@ from vessel_formation.errors import ConfigError
 #: (``group vessel``: each further vessel of a ``vessel_nodes --vessels`` process; measured 86-90
 #: MB for one vessel, 111 MB for 6 and 173 MB for 12, ring N = 12 and 24, 10 s)
 #: (``group recorder``: a recorder hosted in a ``vessel_nodes --record`` process, on top of
-#: the process's vessels: measured 124 MB against 109-110 MB without it, ring N = 12, 10 s)
+#: the process's vessels: measured 124 MB against 109-110 MB without it, ring N = 12 (6
+#: vessels), 10 s; 208 MB for 14 vessels and it at N = 24, against 169 MB for 12 without)
 PEAK_MB = {'node': 90.0, 'vessel_nodes': 110.0, 'recorder': 125.0, 'ros2 run wrapper': 15.0,
-           'group vessel': 10.0, 'group recorder': 15.0}
+           'group vessel': 10.0, 'group recorder': 20.0}
 #: refuse a run that would need more than this share of the available memory
 MAX_SHARE = 0.9
 

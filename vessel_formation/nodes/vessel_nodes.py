@@ -92,9 +92,10 @@ def with_recorder(factories: Sequence[Callable[[], Any]]
             node.discard(EXIT_BAD_PARAMETER)
         else:
             node.close(EXIT_INTERRUPTED, 'stopped')
+
     def recorder() -> Any:
         node = RecorderNode()
-        node.quiet_inputs = True
+        node.quiet_inputs = True         # its DDS inputs must not wake the shared loop
         return node
     return [count(recorder)] + [count(f) for f in factories], on_exit
 
