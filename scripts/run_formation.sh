@@ -14,7 +14,7 @@
 # runs a vessel's four nodes in one `vessel_nodes` process (same nodes, topics and numbers);
 # --process-per group runs this host's vessels in --processes P `vessel_nodes --vessels`
 # processes (default: one per CPU), contiguous blocks of the scenario's vessel order, and
-# the recorder in the last of them (--recorder group, the default there; --recorder own: a
+# the recorder in the last, larger one (--recorder group, the default there; --recorder own: a
 # process of its own, as always with node/vessel, a split run or faults.kill).
 # A run split across hosts: each host starts only --vessels (comma-separated; '' for none) and
 # the recorder where --out is given, --remote-recorder where it runs elsewhere; every host uses

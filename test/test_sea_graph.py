@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from vessel_formation.bag import read_run_bag
@@ -16,7 +17,13 @@ MODERATE = ROOT / 'config' / 'sea_state_moderate.yaml'
 FIELDS = ('nu', 'tau', 'tau_d', 'tau_hat', 'tau_applied', 'tau_profile')
 
 
-def test_graph_at_sea_equals_simulate_bit_for_bit(tmp_path: Path, ros_domain: int) -> None:
+@pytest.mark.parametrize('layout', [['--process-per', 'vessel'],
+                                    # the recorder in the second group process: the
+                                    # simulators' further outputs (truth, applied wrench)
+                                    # reach it in process too
+                                    ['--process-per', 'group', '--processes', '2']])
+def test_graph_at_sea_equals_simulate_bit_for_bit(tmp_path: Path, ros_domain: int,
+                                                  layout: list[str]) -> None:
     from test_run_formation import _run, _tagged_env, _wait_gone
 
     cfg = yaml.safe_load(MODERATE.read_text())
@@ -26,8 +33,7 @@ def test_graph_at_sea_equals_simulate_bit_for_bit(tmp_path: Path, ros_domain: in
     scenario.write_text(yaml.safe_dump(cfg))
     env, tag = _tagged_env(ros_domain)
     out, ref = tmp_path / 'graph', tmp_path / 'ref'
-    proc = _run([str(scenario), '--duration', '1', '--out', str(out), '--process-per',
-                 'vessel'], env, tag)
+    proc = _run([str(scenario), '--duration', '1', '--out', str(out), *layout], env, tag)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert _wait_gone(tag, 5.0) == []
     assert simulate.main([str(scenario), '--duration', '1', '--out', str(ref), '--quiet']) == 0
