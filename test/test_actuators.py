@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from operator import mul
 from pathlib import Path
 
 import numpy as np
@@ -178,6 +179,50 @@ def test_otter_allocation_is_the_inverse_of_its_propeller_matrix() -> None:
     np.testing.assert_allclose([f.sum(), -l1 * f[0] - l2 * f[1]], [60.0, 8.0], atol=1e-12)
     assert not sat
 
+@pytest.mark.parametrize('name, layout', layouts(), ids=lambda x: x if isinstance(x, str)
+                         else '')
+def test_scaled_fallback_is_the_pseudo_inverse_scaled_into_the_bounds(
+        name: str, layout: ThrusterLayout, monkeypatch: pytest.MonkeyPatch) -> None:
+    """When the allocation would reverse a DOF, the result is the plain pseudo-inverse x times
+    scale = min(1, min_i bound_i / x_i) over every variable, clipped to the bounds, bit for bit
+    (the allocator takes the minimum over the variables out of bounds only and clips only
+    those); otherwise the allocation is kept. The reversal is forced: the exact fallback
+    returns the redistribution negated, and the test decides from it which case applies."""
+    alloc = Allocator(layout)
+    seen: list[list[float]] = []
+
+    def negated(t1: float, t2: float, t3: float, f: list[float], got: object = None
+                ) -> list[float]:
+        seen.append([-x for x in f])
+        return seen[-1]
+    monkeypatch.setattr(alloc, '_exact', negated)
+    P = np.linalg.pinv(alloc.B, rcond=1e-10).tolist()
+    brows = alloc.B.tolist()
+    rng = np.random.default_rng(6)
+    checked = {'scaled': 0, 'kept': 0}
+    for _ in range(300):
+        t1, t2, t3 = (rng.uniform(-1, 1, 3) * np.abs(alloc.B).sum(axis=1)
+                      * 10 ** rng.uniform(0, 2)).tolist()
+        full = [a * t1 + b * t2 + c * t3 for a, b, c in P]
+        bounds = list(zip(alloc._lower, alloc._upper, strict=True))
+        if all(lo <= x <= hi for x, (lo, hi) in zip(full, bounds, strict=True)):
+            continue
+        f, sat = alloc.allocate_floats(t1, t2, t3)
+        assert sat
+        got = [sum(map(mul, row, seen[-1])) for row in brows]
+        w = [sum(map(mul, row, full)) for row in brows]
+        tol = 1e-9 * (1.0 + max(map(abs, w)))
+        if not any(g * x < -tol for g, x in zip(got, w, strict=True)):
+            assert f is seen[-1]
+            checked['kept'] += 1
+            continue
+        scale = min([1.0] + [hi / x if x > hi else (lo / x if x < lo else 1.0)
+                             for x, (lo, hi) in zip(full, bounds, strict=True)])
+        want = [min(max(scale * x, lo), hi) for x, (lo, hi) in zip(full, bounds, strict=True)]
+        assert [float(x).hex() for x in f] == [float(x).hex() for x in want], (t1, t2, t3)
+        checked['scaled'] += 1
+    assert checked['scaled'] >= 10, checked
+
 
 @pytest.mark.parametrize('name', LAYOUTS)
 def test_saturation_without_nan_or_sign_flips(name: str) -> None:
@@ -217,14 +262,14 @@ def test_a_thruster_bank_allocates_without_building_anything(name: str) -> None:
     layout = PRESETS[name].thrusters
     bank = ThrusterBank(layout, 0.01)
     al = bank.allocator
-    sizes = (len(al._pinv), len(al._prow), len(al._fixed_cols), al._hs is not None,
+    sizes = (len(al._pinv), len(al._prow), len(al._passes), al._hs is not None,
              al._sets is not None)
     assert sizes[1] == sizes[2] and sizes[3] and sizes[4]
     lazy = Allocator(layout)
     rng = np.random.default_rng(4)
     for tau in rng.normal(0.0, 20.0, (300, 3)).tolist():
         assert al.allocate_floats(*tau) == lazy.allocate_floats(*tau)
-    assert (len(al._pinv), len(al._prow), len(al._fixed_cols), al._hs is not None,
+    assert (len(al._pinv), len(al._prow), len(al._passes), al._hs is not None,
             al._sets is not None) == sizes
 
 

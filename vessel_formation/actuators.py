@@ -179,8 +179,15 @@ class Allocator:
         self._winv_sqrt = 1.0 / np.sqrt(w)
         self._pinv: dict[tuple[bool, ...], np.ndarray] = {}
         self._prow: dict[tuple[bool, ...], list[tuple[int, tuple[float, ...]]]] = {}
-        self._fixed_cols: dict[tuple[bool, ...], list[tuple[int, float, float, float]]] = {}
+        #: the redistribution's data per free set, keyed by its bit mask (:meth:`_pass`)
+        self._passes: dict[int, tuple[list[tuple[int, float, float, float]],
+                                      list[tuple[int, int, float, float, float, float,
+                                                 float]]]] = {}
         self._all = (True,) * self.r
+        #: (index, bit, lower, upper) per variable, the mask of all of them
+        self._vars = [(i, 1 << i, lo, hi) for i, (lo, hi) in
+                      enumerate(zip(self.lower.tolist(), self.upper.tolist(), strict=True))]
+        self._all_mask = (1 << self.r) - 1
         #: the plain pseudo-inverse's rows (every variable's, in order), plain floats
         self._full_rows: list[tuple[float, ...]] | None = None
         self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
@@ -209,13 +216,19 @@ class Allocator:
             self._prow[free] = rows
         return rows
 
-    def _fixed(self, free: tuple[bool, ...]) -> list[tuple[int, float, float, float]]:
-        """(variable index, its column of B) of the variables ``free`` fixes, in order."""
-        cols = self._fixed_cols.get(free)
-        if cols is None:
-            cols = [(j, *self._cols[j]) for j, x in enumerate(free) if not x]
-            self._fixed_cols[free] = cols
-        return cols
+    def _pass(self, mask: int) -> tuple[list[tuple[int, float, float, float]],
+                                        list[tuple[int, int, float, float, float, float, float]]]:
+        """What a redistribution pass over the free set ``mask`` (bit i: variable i free) reads:
+        (variable index, its column of B) of the fixed variables and (variable index, bit,
+        pseudo-inverse row, lower, upper) of the free ones, in order, plain floats."""
+        entry = self._passes.get(mask)
+        if entry is None:
+            free = tuple(bool(mask >> i & 1) for i in range(self.r))
+            fixed = [(j, *self._cols[j]) for j, x in enumerate(free) if not x]
+            rows = [(i, 1 << i, *row, self._lower[i], self._upper[i])
+                    for i, row in self._rows(free)]
+            entry = self._passes[mask] = (fixed, rows)
+        return entry
 
     def allocate(self, tau: Any) -> tuple[np.ndarray, bool]:
         """(f, saturated): extended forces inside their bounds for the wrench ``tau``."""
@@ -236,37 +249,42 @@ class Allocator:
         else:
             return full, False
         # redistribution; its first pass (every variable free, the whole wrench) is ``full``
+        # clipped. The free set is a bit mask (bit i: variable i free), each pass's data one
+        # lookup (:meth:`_pass`); the violated variables are kept for the scaled fallback.
         f = list(full)
-        free = [True] * self.r
-        over = False
-        for i, (x, lo, hi) in enumerate(zip(full, lower, upper, strict=True)):
+        mask = self._all_mask
+        viol = []
+        for x, (i, bit, lo, hi) in zip(full, self._vars, strict=True):
             if x < lo:
-                f[i], over = lo, True
-                free[i] = False
+                f[i] = lo
+                mask ^= bit
+                viol.append(i)
             elif x > hi:
-                f[i], over = hi, True
-                free[i] = False
-        prow, fixed_cols = self._prow, self._fixed_cols
-        for _ in range(self.r - 1 if over and any(free) else 0):
-            key = tuple(free)
-            r1, r2, r3 = t1, t2, t3                     # the wrench left to the free ones
-            for j, b1, b2, b3 in fixed_cols.get(key) or self._fixed(key):
-                fj = f[j]
-                r1 -= b1 * fj
-                r2 -= b2 * fj
-                r3 -= b3 * fj
-            over = False
-            for i, (a, b, c) in prow.get(key) or self._rows(key):
-                x = a * r1 + b * r2 + c * r3
-                if x < lower[i]:
-                    x, over = lower[i], True
-                    free[i] = False
-                elif x > upper[i]:
-                    x, over = upper[i], True
-                    free[i] = False
-                f[i] = x
-            if not over or not any(free):
-                break
+                f[i] = hi
+                mask ^= bit
+                viol.append(i)
+        if viol and mask:
+            passes = self._passes
+            for _ in range(self.r - 1):
+                fixed_cols, free_rows = passes.get(mask) or self._pass(mask)
+                r1, r2, r3 = t1, t2, t3                 # the wrench left to the free ones
+                for j, b1, b2, b3 in fixed_cols:
+                    fj = f[j]
+                    r1 -= b1 * fj
+                    r2 -= b2 * fj
+                    r3 -= b3 * fj
+                over = False
+                for i, bit, a, b, c, lo, hi in free_rows:
+                    x = a * r1 + b * r2 + c * r3
+                    if x < lo:
+                        x, over = lo, True
+                        mask ^= bit
+                    elif x > hi:
+                        x, over = hi, True
+                        mask ^= bit
+                    f[i] = x
+                if not over or not mask:
+                    break
         b1, b2, b3 = self._brows
         got = (sum(map(mul, b1, f)), sum(map(mul, b2, f)), sum(map(mul, b3, f)))
         exact = self._exact(t1, t2, t3, f, got)          # a residual left: solve exactly
@@ -278,14 +296,20 @@ class Allocator:
         tol = 1e-9 * (1.0 + max(abs(w1), abs(w2), abs(w3)))
         g1, g2, g3 = got
         if g1 * w1 < -tol or g2 * w2 < -tol or g3 * w3 < -tol:
-            scale = 1.0                                  # the pseudo-inverse, scaled in
-            for x, lo, hi in zip(full, lower, upper, strict=True):
-                q = hi / x if x > hi else (lo / x if x < lo else 1.0)
-                if q < scale:                            # min(scale, q)
+            # the pseudo-inverse, scaled in: scale = min(1, bound / x) over the variables out
+            # of bounds (the others give 1), then min(max(scale x, lo), hi). Only those can
+            # leave their bounds: 0 < scale <= 1 and lo < 0 < hi, so |scale x| <= |x| for
+            # the others (rounding is monotonic).
+            scale = 1.0
+            for i in viol:
+                x = full[i]
+                q = upper[i] / x if x > 0.0 else lower[i] / x
+                if q < scale:
                     scale = q
-            # min(max(scale x, lo), hi) written out (lo < 0 < hi)
-            f = [lo if y < lo else (hi if y > hi else y)
-                 for x, lo, hi in zip(full, lower, upper, strict=True) for y in (scale * x,)]
+            f = [scale * x for x in full]
+            for i in viol:
+                y, lo, hi = f[i], lower[i], upper[i]
+                f[i] = lo if y < lo else (hi if y > hi else y)
         return f, True
 
     def _exact(self, t1: float, t2: float, t3: float, f: list[float],
@@ -308,7 +332,7 @@ class Allocator:
         :attr:`EXACT_MAX_VARIABLES` force variables keep ``f``. A layout that cannot produce
         every DOF (B of rank < 3) is held to the part of the wrench it can produce, its
         projection on the range of B, which is what the pseudo-inverse reproduces."""
-        hs = self._halfspaces()
+        hs = self._hs if self._hs is not None else self._halfspaces()
         if self._proj is not None:
             (a1, a2, a3), (c1, c2, c3), (d1, d2, d3) = self._proj
             t1, t2, t3 = (a1 * t1 + a2 * t2 + a3 * t3, c1 * t1 + c2 * t2 + c3 * t3,
@@ -362,7 +386,7 @@ class Allocator:
     def prepare(self) -> None:
         """Build what allocation builds on first use (the free sets' pseudo-inverses, the
         attainable set's half-spaces, the active sets of the exact fallback: ≈ 4.5 ms for
-        five force variables; the fixed variables' columns of every free set), so that no
+        five force variables; every free set's redistribution pass, :meth:`_pass`), so that no
         step pays for it: in real time the first saturated step would take that long (the
         numbers are the same either way)."""
         self._full_rows = [row for _, row in self._rows(self._all)]
@@ -370,7 +394,7 @@ class Allocator:
         if self.r <= self.EXACT_MAX_VARIABLES:
             self._active_sets()
         for free in list(self._prow):
-            self._fixed(free)
+            self._pass(sum(1 << i for i, x in enumerate(free) if x))
 
     def _halfspaces(self) -> list[tuple[float, float, float, float, float]]:
         """The attainable set {B f : lower <= f <= upper} (a zonotope) as half-space pairs
