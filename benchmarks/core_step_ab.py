@@ -19,7 +19,9 @@ Kinds:
   and ``actuators:`` (``sea_bench``'s pair), from the revision's own ``config/``, every
   engine's step timed; ``--sea-scenario`` names another scenario of ``config/`` for the pair
   (``sea_state_study.yaml``: the sea study's, vessels in formation, PID limits inside what
-  the thrusters give).
+  the thrusters give);
+* ``calm_run`` / ``sea_run``: the same pair's whole in-process run (engines and lock-step
+  bookkeeping, as ``simulate``), process CPU time per vessel and sample.
 
 Prints the median per role [us per vessel and sample] of each revision and kind, the ratio of
 each revision's total to the first one's, and (with calm and sea) each revision's sea / calm
@@ -122,9 +124,16 @@ else:
     f = config / sys.argv[4]
     cfg = read_yaml_file(f, what='scenario')
     cfg['scenario']['duration_s'] = duration
-    if kind == 'calm':
+    if kind.startswith('calm'):
         cfg = {k: v for k, v in cfg.items() if k not in ('environment', 'actuators')}
-    out = timed_run(scenario_from_config(cfg, source=str(f)))
+    scenario = scenario_from_config(cfg, source=str(f))
+    if kind.endswith('_run'):                 # the whole in-process run, no step timers
+        t0 = time.process_time()
+        simulation.run_scenario(scenario)
+        cpu = time.process_time() - t0
+        out = {'total': 1e6 * cpu / ((scenario.n_steps + 1) * len(scenario.vessels))}
+    else:
+        out = timed_run(scenario)
 print(json.dumps(out))
 '''
 
@@ -161,8 +170,9 @@ def main() -> int:
     p.add_argument('--json', action='store_true')
     args = p.parse_args()
     kinds = args.kinds.split(',')
-    if args.repeat < 1 or not set(kinds) <= {'core', 'simulate', 'calm', 'sea'}:
-        p.error('--repeat must be >= 1 and --kinds a list of core, simulate, calm, sea')
+    known = {'core', 'simulate', 'calm', 'sea', 'calm_run', 'sea_run'}
+    if args.repeat < 1 or not set(kinds) <= known:
+        p.error(f'--repeat must be >= 1 and --kinds a list of {", ".join(sorted(known))}')
     tmp = Path(tempfile.mkdtemp(prefix='core_ab.'))
     try:
         roots = {}
@@ -200,9 +210,11 @@ def main() -> int:
                 raw = f' (raw {m["total_raw"]:.1f}, x{x:.2f}; clock {m["clock_us"]:.2f} us a step)'
             print(f'{kind:5s} {rev:>12s}  total {m["total"]:7.1f} us '
                   f'(x{m["total"] / med[first][kind]["total"]:.2f} of {first}){raw}  {roles}')
-    if 'calm' in kinds and 'sea' in kinds:
-        for rev in args.revs:
-            print(f'sea / calm {rev}: {med[rev]["sea"]["total"] / med[rev]["calm"]["total"]:.3f}')
+    for calm, sea in (('calm', 'sea'), ('calm_run', 'sea_run')):
+        if calm in kinds and sea in kinds:
+            for rev in args.revs:
+                print(f'{sea} / {calm} {rev}: '
+                      f'{med[rev][sea]["total"] / med[rev][calm]["total"]:.3f}')
     print(f'load average after: {" ".join(load)}')
     return 0
 

@@ -43,7 +43,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from operator import mul
+from operator import le, mul
 from typing import Any
 
 import numpy as np
@@ -243,10 +243,7 @@ class Allocator:
         if rows is None:
             rows = self._full_rows = [row for _, row in self._rows(self._all)]
         full = [a * t1 + b * t2 + c * t3 for a, b, c in rows]
-        for x, lo, hi in zip(full, lower, upper, strict=True):
-            if not lo <= x <= hi:
-                break
-        else:
+        if all(map(le, lower, full)) and all(map(le, full, upper)):    # lo <= x <= hi
             return full, False
         # redistribution; its first pass (every variable free, the whole wrench) is ``full``
         # clipped. The free set is a bit mask (bit i: variable i free), each pass's data one
@@ -468,8 +465,9 @@ class ThrusterBank:
         self.decay = [math.exp(-period_s / v[7]) for v in var]
         self.max_step = [v[8] * period_s for v in var]
         self.f = [0.0] * len(var)
-        #: per force variable: (e^{-h/T}, rate h, its column of B)
-        self._par = list(zip(self.decay, self.max_step, self.allocator._cols, strict=True))
+        #: per force variable: (e^{-h/T}, rate h, its column of B), one flat tuple
+        self._par = [(d, mx, *col) for d, mx, col in
+                     zip(self.decay, self.max_step, self.allocator._cols, strict=True)]
         self.saturated_steps = 0
         self.steps = 0
 
@@ -488,11 +486,12 @@ class ThrusterBank:
         :meth:`wrench` does) in one pass."""
         cmd, sat = self.allocator.allocate_floats(t1, t2, t3)
         w1 = w2 = w3 = 0.0
-        f = []
-        for c, fi, (decay, mx, (b1, b2, b3)) in zip(cmd, self.f, self._par, strict=True):
+        f: list[float] = []
+        append = f.append
+        for c, fi, (decay, mx, b1, b2, b3) in zip(cmd, self.f, self._par, strict=True):
             d = c + (fi - c) * decay - fi
             fi += mx if d > mx else (-mx if d < -mx else d)
-            f.append(fi)
+            append(fi)
             w1 += b1 * fi
             w2 += b2 * fi
             w3 += b3 * fi
@@ -506,7 +505,7 @@ class ThrusterBank:
         sums it (written out, not ``sum()``, whose float sums are compensated from Python
         3.12 on)."""
         w1 = w2 = w3 = 0.0
-        for fi, (_, _, (b1, b2, b3)) in zip(self.f, self._par, strict=True):
+        for fi, (_, _, b1, b2, b3) in zip(self.f, self._par, strict=True):
             w1 += b1 * fi
             w2 += b2 * fi
             w3 += b3 * fi
