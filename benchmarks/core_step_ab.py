@@ -24,10 +24,10 @@ Kinds:
   bookkeeping, as ``simulate``), process CPU time per vessel and sample.
 
 Prints the median per role [us per vessel and sample] of each revision and kind, the ratio of
-each revision's total to the first one's, and (with calm and sea) each revision's sea / calm
-ratio. The timer's own cost (``time.thread_time`` is a system call, about 1 us here; measured
-in each child around a step that does nothing) is taken off every timed step; ``raw`` is the
-total with it. Not a test: numbers depend on the machine.
+each revision's total to the first one's, and (with calm and sea, or calm_run and sea_run) each
+revision's sea / calm ratio. The timer's own cost (``time.thread_time`` is a system call, about
+1 us here; measured in each child around a step that does nothing) is taken off every timed
+step; ``raw`` is the total with it. Not a test: numbers depend on the machine.
 """
 from __future__ import annotations
 
