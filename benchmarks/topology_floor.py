@@ -1,7 +1,7 @@
 """The transport floor of a lock-step node graph: its topology run with no work in the nodes.
 
     python benchmarks/topology_floor.py [--scenario config/paper_formation.yaml]
-        [--duration 20] [--repeat 3] [--pairs 2000] [--json]
+        [--duration 20] [--repeat 3] [--pairs 2000] [--skip-graph] [--domain ID] [--json]
 
 One process per node, as ``run_formation.sh`` starts them, but every node is a *forwarder*:
 the same topics, message types, sizes, QoS, subscriptions (the recorder's included, as a
@@ -216,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--repeat', type=int, default=3)
     p.add_argument('--pairs', type=int, default=2000, help='round trips per pair measurement')
     p.add_argument('--skip-graph', action='store_true', help='no real-graph runs')
+    p.add_argument('--domain', type=int, default=None, metavar='ID',
+                   help='ROS domain id of every run (default: a free one, reserved)')
     p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
     p.add_argument('--node', type=int, default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -228,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     runs: dict[str, list[float]] = {'round_trips_per_s': [], 'floor_steps_per_s': [],
                                     'floor_cpu_us_per_delivery': [], 'graph_steps_per_s': []}
     load = [os.getloadavg()[0]]
-    with _domain(None) as domain, tempfile.TemporaryDirectory():
+    with _domain(args.domain) as domain, tempfile.TemporaryDirectory():
         for i in range(args.repeat):
             runs['round_trips_per_s'].append(
                 _pair('pong', args.pairs, domain, True)['round_trips_per_s'])
@@ -248,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
         ratios['graph_vs_round_trips'] = med['graph_steps_per_s'] / rt
         ratios['graph_vs_floor'] = med['graph_steps_per_s'] / med['floor_steps_per_s']
     result = {'scenario': str(args.scenario), 'duration_s': args.duration,
-              'deliveries_per_step': f['deliveries_per_step'], 'runs': runs, 'median': med,
+              'deliveries_per_step': f['deliveries_per_step'],
+              'messages_recorded': f['messages_recorded'], 'runs': runs, 'median': med,
               'ratios': ratios, 'loadavg_start_end': load}
     if args.json:
         print(json.dumps(result, indent=1))
