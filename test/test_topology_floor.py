@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 
 import pytest
-
 from conftest import graph_timeout
 
 ROOT = Path(__file__).resolve().parent.parent
