@@ -32,9 +32,6 @@ BAG = ROOT / 'bags' / 'paper_ecdo_5s'
 BUILTIN_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
 #: executables whose argparse parser is not their module's: ``bag_player --play``
 PARSER_OF = {'bag_player': 'vessel_formation.nodes.any_bag_player'}
-#: options documented on a page this branch may not edit (docs/performance.md is another
-#: helper's in session 8): each must still be missing, so the entry goes once it is written
-PENDING = {('bench', '--scenario'), ('bench', '--seed')}
 
 LINK = re.compile(r'\]\(([^)#\s]*)(?:#([^)\s]*))?\)')
 FENCE = re.compile(r'^\s*(```|~~~)')
@@ -179,11 +176,9 @@ def test_every_option_of_every_executable_is_in_its_home(name: str) -> None:
         f'{name}: its documentation (the index\'s links) does not name it'
     parser = parser_of(name)
     found = list(options(parser)) if parser is not None else []
-    missing = [o for o in found if not mentions(text, o) and (name, o) not in PENDING]
+    missing = [o for o in found if not mentions(text, o)]
     homes = ', '.join(p.name + (f'#{a}' if a else '') for p, a in index()[name])
     assert not missing, f'{name}: options of --help not documented in {homes}: {missing}'
-    stale = [o for o in found if (name, o) in PENDING and mentions(text, o)]
-    assert not stale, f'{name}: {stale} are documented now: drop them from PENDING'
 
 
 def test_the_index_lists_exactly_the_executables() -> None:
@@ -191,7 +186,6 @@ def test_the_index_lists_exactly_the_executables() -> None:
     assert listed == set(EXECUTABLES), \
         f'executables.md index: missing {sorted(set(EXECUTABLES) - listed)}, ' \
         f'unknown {sorted(listed - set(EXECUTABLES))}'
-    assert {n for n, _ in PENDING} <= set(EXECUTABLES)
 
 
 # ------------------------------------------------------------------ the nodes' parameters
