@@ -162,3 +162,13 @@ def test_replay_script_standalone_on_a_project_bag(tmp_path: Path, ros_domain: i
     for vessel, track in want.items():
         est = live[vessel]
         check_equal(estimates(est), track)
+
+
+def test_play_help_lists_the_play_options(capsys) -> None:
+    """``bag_player --play BAG --help`` prints the --play mode's options, starts nothing."""
+    from vessel_formation.nodes import bag_player
+
+    assert bag_player.main(['--play', 'some_bag', '--help']) == 0
+    out = capsys.readouterr().out
+    assert out.startswith('usage: ros2 run vessel_formation bag_player --play')
+    assert '--topic' in out and '--no-clock' in out

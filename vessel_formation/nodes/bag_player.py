@@ -301,6 +301,11 @@ class BagPlayerNode(PlayerStart, Node):
 def main(args: Any = None) -> int:
     argv = sys.argv[1:] if args is None else list(args)
     own = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
+    if ('-h' in own or '--help' in own) and '--play' in own:   # the --play mode's options
+        from vessel_formation.nodes.any_bag_player import build_parser
+
+        build_parser().print_help()
+        return 0
     if '-h' in own or '--help' in own:
         print(__doc__)
         print('Run: ros2 run vessel_formation bag_player --ros-args -p bag:=BAG [-p NAME:=VALUE]'
