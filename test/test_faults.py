@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -184,7 +185,7 @@ def test_in_process_run_refuses_loss_and_kills() -> None:
 # rclpy is a pinned dependency: without it this module fails to import (loudly), rather than
 # skipping the ROS-free tests above with the node tests
 import rclpy  # noqa: E402,F401
-from conftest import graph_timeout, spin_while_progressing  # noqa: E402
+from conftest import PaceProbe, graph_timeout, skip_realtime, spin_while_progressing  # noqa: E402
 from test_nodes import graph, make_nodes  # noqa: E402,F401 (fixture)
 
 from vessel_formation.nodes.base import EXIT_KILLED, EXIT_TIMEOUT  # noqa: E402
@@ -253,14 +254,26 @@ def test_realtime_graph_survives_lost_late_duplicated_and_reordered_messages(
 
 
 @pytest.mark.timeout(graph_timeout(3.0, rate_factor=2.0, extra_s=2.0))
-def test_realtime_graph_outlives_a_killed_simulator_and_reports_it(graph, tmp_path) -> None:
+def test_realtime_graph_outlives_a_killed_simulator_and_reports_it(graph, ros_context,
+                                                                   tmp_path) -> None:
     path = write_paper_with(tmp_path, {'kill': [{'node': '/vessel_3/vessel_sim',
                                                   'at_s': 1.0}], 'hold_timeout_s': 0.3}, 3.0)
     nodes, _, ex = graph(path, collect=False, mode='realtime', rate_factor=2.0,
                          input_timeout_s=2.0)
+    rate = load_scenario(path).rate_hz
+    probe = PaceProbe(ros_context, ex, 1.0 / (rate * 2.0))   # the simulators' step period
+    t0 = time.monotonic()
     # (vessel_3's nodes stop stepping for input_timeout_s before they give up: a stall of
     # more than that is not progress)
-    assert spin_while_progressing(ex, lambda: all(n.finished for n in nodes),
+    ctrl2 = _by_name(nodes, 'vessel_2', 'formation_controller')
+    done_at: list[float] = []
+
+    def finished() -> bool:
+        if ctrl2.finished and not done_at:
+            done_at.append(time.monotonic())
+        return all(n.finished for n in nodes)
+
+    assert spin_while_progressing(ex, finished,
                                   lambda: (_steps(nodes), sum(n.finished for n in nodes)))
     codes = {(n.vessel, n.engine.role): n.exit_code for n in nodes}
     assert codes.pop(('vessel_3', 'vessel_sim')) == EXIT_KILLED
@@ -275,13 +288,24 @@ def test_realtime_graph_outlives_a_killed_simulator_and_reports_it(graph, tmp_pa
     # Counted in steps (stamps), not wall time: vessel_3's last odometry is stamped 0.99 s
     # (it dies at its 1.00 s step); held() accepts it up to 0.3 s old, so the controller
     # computes normally up to 1.29 s, holds that command for 0.3 s more (1.30 ... 1.59 s:
-    # 30 steps), and commands zero from 1.60 s to the end (3.00 s: 141 steps).
-    rate = load_scenario(path).rate_hz
+    # 30 steps), and commands zero from 1.60 s to the end (3.00 s: 141 steps). Staleness can
+    # only come sooner than that, never later: when this process's executor cannot keep the
+    # rate, vessel_3's odometry may already lag vessel_2's steps by more than the hold.
     hold_steps, kill_step, n_steps = round(0.3 * rate), round(1.0 * rate), round(3.0 * rate)
-    degraded = _by_name(nodes, 'vessel_2', 'formation_controller').engine.degraded
+    ctrl = ctrl2.engine
+    degraded = ctrl.degraded
     held = degraded['command held: neighbour odometry stale']
     zero = degraded['zero command: neighbour odometry stale beyond the hold']
-    assert (held, zero) == (hold_steps, n_steps - (kill_step - 1) - 2 * hold_steps), degraded
+    on_time = n_steps - (kill_step - 1) - 2 * hold_steps
+    assert 1 <= held <= hold_steps and on_time <= zero and held + zero <= n_steps, degraded
+    assert ctrl.k == n_steps + 1, ctrl.k            # vessel_2 ran every step to the end
+    ticks, asked = probe.between(t0, done_at[0]), (done_at[0] - t0) / probe.period_s
+    probe.close()
+    if (held, zero) != (hold_steps, on_time) and ticks < 0.9 * asked:
+        skip_realtime(f'killed-simulator run: the executor delivered {ticks} of the '
+                      f'{asked:.0f} ticks of {1e3 * probe.period_s:g} ms, and vessel_2 saw '
+                      f'vessel_3 stale sooner than on time: {dict(degraded)}')
+    assert (held, zero) == (hold_steps, on_time), degraded
 
 
 # ------------------------------------------------------------------------ separate processes
