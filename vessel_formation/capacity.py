@@ -37,12 +37,11 @@ def vm_hwm_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def group_mb(vessels: int, recorder: bool = False) -> float:
+def group_mb(vessels: int) -> float:
     """Estimated peak [MB] of a ``vessel_nodes --vessels`` process of ``vessels`` vessels:
-    one vessel's process and each further vessel's four nodes (and the recorder, with
-    ``--record``)."""
-    return (PEAK_MB['vessel_nodes'] + (vessels - 1) * PEAK_MB['group vessel']
-            + int(recorder) * PEAK_MB['group recorder'])
+    one vessel's process and each further vessel's four nodes (a hosted recorder on top:
+    ``PEAK_MB['group recorder']``, :func:`needed_mb`)."""
+    return PEAK_MB['vessel_nodes'] + (vessels - 1) * PEAK_MB['group vessel']
 
 
 def needed_mb(nodes: int, vessel_nodes: int, recorder: bool,
