@@ -60,10 +60,12 @@ def deliveries_per_step(scenario: Any, *, recording: bool) -> int:
     return sum(expected_subscribers(scenario, k, recording=recording) for k in keys)
 
 
-def process_of(scenario: Any, process_per: str, processes: int | None = None
-               ) -> dict[str, int]:
-    """Which vessel_nodes process each vessel's nodes run in (``run_plan``'s blocks of a
-    ``run_formation.sh --out`` run; ``processes``: of a group run, default ``run_plan``'s)."""
+def _layout(scenario: Any, process_per: str, processes: int | None = None
+            ) -> tuple[dict[str, int], int | None]:
+    """``run_plan``'s layout of a ``run_formation.sh --out`` run with the default
+    ``--recorder``: the vessel_nodes process of each vessel (its block's index;
+    ``processes``: of a group run, default ``run_plan``'s), and the process hosting the
+    recorder (the last block, ``run_plan.recorder_in_group``; None: a process of its own)."""
     from vessel_formation.cli.run_plan import group_count, recorder_in_group, vessel_blocks
 
     vessels = list(scenario.vessels)
@@ -71,21 +73,15 @@ def process_of(scenario: Any, process_per: str, processes: int | None = None
              else group_count(len(vessels), processes))
     hosted = recorder_in_group(scenario, process_per=process_per, recording_here=True,
                                split=False)
-    return {v: i for i, block in enumerate(vessel_blocks(vessels, count, recorder_last=hosted))
-            for v in block}
+    blocks = vessel_blocks(vessels, count, recorder_last=hosted)
+    where = {v: i for i, block in enumerate(blocks) for v in block}
+    return where, len(blocks) - 1 if hosted else None
 
 
-def recorder_process(scenario: Any, process_per: str, processes: int | None = None
-                     ) -> int | None:
-    """The vessel_nodes process (:func:`process_of`'s index) that hosts the recorder of a
-    ``run_formation.sh --out`` run with the default ``--recorder``; None: a process of its
-    own (``run_plan.recorder_in_group``)."""
-    from vessel_formation.cli.run_plan import recorder_in_group
-
-    if not recorder_in_group(scenario, process_per=process_per, recording_here=True,
-                             split=False):
-        return None
-    return max(process_of(scenario, process_per, processes).values())
+def process_of(scenario: Any, process_per: str, processes: int | None = None
+               ) -> dict[str, int]:
+    """Which vessel_nodes process each vessel's nodes run in (:func:`_layout`)."""
+    return _layout(scenario, process_per, processes)[0]
 
 
 def process_count(scenario: Any, process_per: str, processes: int | None = None) -> int:
@@ -95,8 +91,8 @@ def process_count(scenario: Any, process_per: str, processes: int | None = None)
 
     if process_per == 'node':
         return len(ENGINES) * len(scenario.vessels) + 1
-    own = int(recorder_process(scenario, process_per, processes) is None)
-    return len(set(process_of(scenario, process_per, processes).values())) + own
+    where, host = _layout(scenario, process_per, processes)
+    return len(set(where.values())) + int(host is None)
 
 
 def dds_deliveries_per_step(scenario: Any, process_per: str, processes: int | None = None
@@ -111,12 +107,11 @@ def dds_deliveries_per_step(scenario: Any, process_per: str, processes: int | No
     total = deliveries_per_step(scenario, recording=True)
     if process_per == 'node':
         return total
-    where = process_of(scenario, process_per, processes)
+    where, host = _layout(scenario, process_per, processes)
     engines = scenario_engines(scenario)
     own = sum(1 for e in engines for key in e.inboxes
               if where[key.vessel] == where[e.vessel])
-    host = recorder_process(scenario, process_per, processes)
-    recorded_here = sum(1 for e in engines if host is not None and where[e.vessel] == host)
+    recorded_here = sum(1 for e in engines if where[e.vessel] == host)
     return total - own - recorded_here
 
 
