@@ -54,7 +54,7 @@ def _node(scenario_file: Path, duration_s: float, index: int) -> int:
 
     from vessel_formation import dds_profile
     from vessel_formation.lockstep import expected_subscribers, scenario_engines
-    from vessel_formation.nodes.base import DATA_QOS, qos_profile
+    from vessel_formation.nodes.base import BATCH_MS, DATA_QOS, off_critical_path, qos_profile
     from vessel_formation.nodes.recorder import scenario_keys
     from vessel_formation.nodes.runner import LeanLoop, teardown_guard
     from vessel_formation.scenario import load_scenario
@@ -101,12 +101,10 @@ def _node(scenario_file: Path, duration_s: float, index: int) -> int:
                      and engine.vessel == next(iter(scenario.vessels)))
             self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, qos_profile(CLOCK))
                               if clock else None)
-            # the nodes' own rule: a node off the critical path (a leaf, or running ahead)
-            # and the recorder take their inputs in 5 ms batches
-            ahead = getattr(engine, 'window', 0) > 0
-            leaf = engine is not None and expected_subscribers(
-                scenario, engine.output_key(), recording=False) == 0
-            self.batch_s = 0.005 if (sink or ahead or leaf) else 0.0
+            # the nodes' own rule: a node off the critical path and the recorder take their
+            # inputs in batches
+            self.batch_s = (BATCH_MS / 1000.0 if sink or off_critical_path(scenario, engine)
+                            else 0.0)
             self.k = 0
             self.finished = False
 

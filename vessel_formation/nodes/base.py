@@ -86,6 +86,9 @@ def qos_profile(spec: wire_qos.Qos) -> QoSProfile:
 #: lock-step data (why a deep history: vessel_formation.wire.qos.DATA)
 DATA_DEPTH = wire_qos.DATA.depth
 DATA_QOS = qos_profile(wire_qos.DATA)
+#: default ``batch_ms`` [ms, wall] of the nodes off the loop's critical path and of the
+#: recorder (:func:`off_critical_path`)
+BATCH_MS = 5.0
 
 #: a longer burst (the injector's, on long runs) waits for acknowledgements every this many
 #: samples, so the writer never overwrites a sample a reader has not received
@@ -525,9 +528,10 @@ class EngineNode(Node):
         #: a matched count alone cannot tell which readers matched: a pacing player's reader
         #: could otherwise stand in for the recorder's, which then misses the first samples
         self.extra_subscribers = extra
-        batch_ms = self._param('batch_ms', 5.0, 'a node off the critical path of the loop (an '
-                               'observer without feed-forward, the injector) takes its inputs '
-                               'in batches this often [ms, wall]: fewer wake-ups; 0: off')
+        batch_ms = self._param('batch_ms', BATCH_MS, 'a node off the critical path of the '
+                               'loop (an observer without feed-forward, the injector) takes '
+                               'its inputs in batches this often [ms, wall]: fewer wake-ups; '
+                               '0: off')
         if not isinstance(batch_ms, (int, float)) or batch_ms < 0:
             raise StartupError(f'parameter batch_ms: must be a number >= 0 (got {batch_ms!r})')
         self.rate_factor = self._positive('rate_factor', 1.0, 'realtime mode: simulated seconds '
@@ -593,11 +597,8 @@ class EngineNode(Node):
 
     def _make_inputs(self, batch_ms: float) -> None:
         """A raw subscription per input stream; nodes off the loop's critical path batch."""
-        out = self.engine.output_key()
-        leaf = expected_subscribers(self.scenario, out, recording=False,
-                                    realtime=self.mode == 'realtime') == 0
-        ahead = getattr(self.engine, 'window', 0) > 0     # the injector runs a window ahead
-        self.batch_s = batch_ms / 1000.0 if (leaf or ahead) else 0.0
+        self.batch_s = (batch_ms / 1000.0 if off_critical_path(
+            self.scenario, self.engine, realtime=self.mode == 'realtime') else 0.0)
         self.inputs = []
         #: the message handler of each input topic (serialized CDR bytes in)
         self.handlers: dict[str, Callable[[bytes], None]] = {}
@@ -1029,6 +1030,15 @@ class EngineNode(Node):
 _ODOM_FIELDS = ('pose.pose.position.x', 'pose.pose.position.y', 'pose.pose.orientation.x',
                 'pose.pose.orientation.y', 'pose.pose.orientation.z', 'pose.pose.orientation.w',
                 'twist.twist.linear.x', 'twist.twist.linear.y', 'twist.twist.angular.z')
+
+
+def off_critical_path(scenario: Scenario, engine: Any, *, realtime: bool = False) -> bool:
+    """Whether no step of the loop waits for ``engine``'s output: no graph node reads it (a
+    leaf, e.g. an observer without feed-forward) or it runs a window ahead (the injector).
+    Such a node, like the recorder, may take its inputs in ``batch_ms`` batches."""
+    leaf = expected_subscribers(scenario, engine.output_key(), recording=False,
+                                realtime=realtime) == 0
+    return leaf or getattr(engine, 'window', 0) > 0
 
 
 def stamp_problem(stamp: int, period_ns: int, n_steps: int) -> tuple[str, str] | None:

@@ -30,6 +30,7 @@ from vessel_formation.bag import SCENARIO_KEY, WALL_FIRST_KEY, WALL_LAST_KEY, Ba
 from vessel_formation.errors import ConfigError, VesselFormationError
 from vessel_formation.lockstep import scenario_engines
 from vessel_formation.nodes.base import (
+    BATCH_MS,
     DATA_QOS,
     EXIT_BAD_PARAMETER,
     EXIT_OK,
@@ -130,7 +131,7 @@ class RecorderNode(Node):
         force = bool(param('force', False, 'replace an existing output bag'))
         duration = param('duration_s', 0.0, 'simulated time [s]; 0: the scenario\'s')
         rate = param('rate_hz', 0.0, 'sample rate [Hz]; 0: the scenario\'s')
-        self.batch_s = float(param('batch_ms', 5.0, 'take messages in batches this often '
+        self.batch_s = float(param('batch_ms', BATCH_MS, 'take messages in batches this often '
                                    '[ms, wall]: fewer wake-ups; 0: off')) / 1000.0
         self.realtime = param('mode', 'lockstep', 'lockstep: close once every topic has all '
                               'its samples; realtime: once every odometry topic reached the '
