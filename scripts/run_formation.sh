@@ -114,7 +114,7 @@ if [[ $own_recorder == true ]]; then
   nodes_start recorder ros2 run vessel_formation recorder --ros-args -r __node:=recorder \
     --params-file "$params" "${rec_args[@]}"
 fi
-while read -r ns exe rest; do   # rest: `--vessels V1,V2 [--record]` (namespace /: each node
+while read -r ns exe rest; do   # rest: `--vessels V1,V2 [--record] [--bundle]` (namespace /: each node
   [[ -n $ns ]] || continue      # names its own)
   if [[ $ns == / ]]; then
     read -ra exe_args <<<"$rest"
@@ -122,9 +122,10 @@ while read -r ns exe rest; do   # rest: `--vessels V1,V2 [--record]` (namespace 
     [[ " $rest " == *' --record '* ]] && extra=("${rec_args[@]}")
     nodes_start "$exe ${rest#--vessels }" ros2 run vessel_formation "$exe" "${exe_args[@]}" \
       --ros-args --params-file "$params" "${extra[@]}"
-  else
-    nodes_start "$ns/$exe" ros2 run vessel_formation "$exe" --ros-args -r "__ns:=$ns" \
-      --params-file "$params"
+  else                          # rest: `[--bundle]` (vessel_nodes)
+    read -ra exe_args <<<"$rest"
+    nodes_start "$ns/$exe" ros2 run vessel_formation "$exe" "${exe_args[@]}" --ros-args \
+      -r "__ns:=$ns" --params-file "$params"
   fi
 done <<<"$nodes"
 

@@ -106,6 +106,18 @@ def recorder_in_group(scenario: Any, *, process_per: str, recording_here: bool,
     return why is None
 
 
+def bundles_here(scenario: Any, *, process_per: str, recording_here: bool,
+                 split: bool) -> bool:
+    """True if the ``vessel_nodes`` processes that do not host the recorder send it their
+    topics in batches (``--bundle``; the recorder's ``bundles`` parameter names their
+    vessels, one block per process): with ``--process-per vessel`` or ``group``, the recorder
+    on this host of an unsplit run (the plan then knows every process's vessels; a split
+    run's hosts plan their own shares) and no ``faults.kill`` (a killed process would take
+    its last unsent batch along, which per topic was on the wire already)."""
+    return (process_per in ('vessel', 'group') and recording_here and not split
+            and not scenario.faults.kill)
+
+
 def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_factor: float,
          input_timeout_s: float, recording: bool, startup_timeout_s: float | None = None,
          vessels: list[str] | None = None, process_per: str = 'node',
@@ -166,14 +178,23 @@ def plan(scenario_file: Path, *, duration_s: float | None, mode: str, rate_facto
     params: dict[str, Any] = {'/**': {'ros__parameters': common}}
     clock_vessel = scenario.graph.leader
     params[f'/{clock_vessel}/vessel_sim'] = {'ros__parameters': {'publish_clock': True}}
+    bundle = bundles_here(scenario, process_per=process_per,
+                          recording_here=recording and recording_here, split=split_run)
     if process_per == 'group':
-        nodes = [f'/ vessel_nodes --vessels {",".join(block)}'
-                 for block in vessel_blocks(here, groups, recorder_last=in_group)]
+        blocks = vessel_blocks(here, groups, recorder_last=in_group)
+        nodes = [f'/ vessel_nodes --vessels {",".join(block)}' for block in blocks]
         if in_group:
             nodes[-1] += ' --record'
     else:
         roles = list(ENGINES) if process_per == 'node' else ['vessel_nodes']
         nodes = [f'/{v} {role}' for v in here for role in roles]
+        blocks = [[v] for v in here]
+    if bundle:
+        senders = blocks[:-1] if in_group else blocks
+        nodes = [line + ' --bundle' if i < len(senders) else line
+                 for i, line in enumerate(nodes)]
+        params['/recorder'] = {'ros__parameters': {
+            'bundles': ';'.join(','.join(block) for block in senders)}}
     return params, nodes
 
 

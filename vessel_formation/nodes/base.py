@@ -577,6 +577,12 @@ class EngineNode(Node):
         #: ... and of each further output (topic -> listeners; an in-process recorder's)
         self.extra_listeners: dict[str, list[Callable[[bytes], None]]] = {
             key.topic: [] for key in self.extra}
+        #: ... and of the main output, those that take the bytes, not the value (the bundle
+        #: to a recorder in another process, nodes.bundle)
+        self.taps: list[Callable[[bytes], None]] = []
+        #: further publishers of the process, with their expected subscribers, that must be
+        #: matched before this node announces itself (the bundle's: the recorder's reader)
+        self.startup_publishers: list[tuple[Any, int]] = []
 
     def _make_faults(self) -> None:
         """faults.topics on the main output, and faults.kill of this node."""
@@ -822,6 +828,8 @@ class EngineNode(Node):
         self.publisher.publish(payload)
         for listener in self.local_listeners:
             listener(payload)
+        for tap in self.taps:
+            tap(payload)
 
     def _send(self, routed: list[tuple[float, bytes]]) -> None:
         scale = self.rate_factor if self.mode == 'realtime' else 1.0  # simulated s per wall s
@@ -954,7 +962,8 @@ class EngineNode(Node):
         if self._ready or self.exit_code is not None:
             return
         gaps = endpoint_gaps([(self.publisher, self._expected)]
-                             + [(e[0], e[2]) for e in self.extra.values()], self.inputs)
+                             + [(e[0], e[2]) for e in self.extra.values()]
+                             + self.startup_publishers, self.inputs)
         connected = self.barrier.update(not gaps)
         mismatch = self.barrier.mismatch_text()
         if mismatch is not None:

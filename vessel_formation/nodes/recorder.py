@@ -4,7 +4,11 @@ Subscribes to ``/<v>/odom``, ``/<v>/control_wrench``, ``/<v>/disturbance_true`` 
 ``/<v>/disturbance_estimate`` of every vessel with ``raw=True`` and writes the serialized
 messages unchanged (log time = header stamp), plus the effective scenario YAML on
 ``/vessel_formation/scenario`` and in ``metadata.yaml`` custom data, so the bag is
-self-describing. In lock-step it closes the bag and exits 0 once every topic has its
+self-describing. The topics of the vessels its ``bundles`` parameter names come instead in
+batches from their ``vessel_nodes --bundle`` processes on ``/vessel_formation/bundle``
+(framing: :mod:`vessel_formation.wire.bundle`), written under their own topics as if they
+had come on them; a malformed bundle or an unknown topic id in one is left out, counted and
+logged. In lock-step it closes the bag and exits 0 once every topic has its
 n_steps + 1 messages; on SIGINT/SIGTERM, or when inputs stop for ``input_timeout_s``, it closes
 the bag with everything received so far (exit 130 or 3), so the bag is always complete and valid.
 """
@@ -25,6 +29,7 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosbags.typesys import Stores, get_typestore
+from std_msgs.msg import UInt8MultiArray
 
 from vessel_formation.bag import SCENARIO_KEY, WALL_FIRST_KEY, WALL_LAST_KEY, BagStreamWriter
 from vessel_formation.errors import ConfigError, VesselFormationError
@@ -46,8 +51,10 @@ from vessel_formation.nodes.base import (
 )
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
+from vessel_formation.wire import bundle as bundle_framing
 from vessel_formation.wire.cdr import stamp_ns
 from vessel_formation.wire.names import (
+    BUNDLE_TOPIC,
     ODOM,
     ODOMETRY,
     SCENARIO_TOPIC,
@@ -55,6 +62,8 @@ from vessel_formation.wire.names import (
     STRING,
     WRENCH_STAMPED,
     Key,
+    parse_topic,
+    parse_vessels,
 )
 from vessel_formation.wire.qos import QosPreset
 
@@ -165,6 +174,13 @@ class RecorderNode(Node):
             text = scenario.to_yaml()
             self.final_stamp = scenario.n_steps * scenario.period_ns
             self.n_vessels = len(scenario.vessels)
+        bundles = param('bundles', '', 'the vessels whose topics reach this recorder in '
+                        'batches on /vessel_formation/bundle instead of per topic, one block '
+                        'per sending process (vessel_nodes --bundle): blocks separated by ";", '
+                        'each its vessels comma-separated; run_plan sets it; \'\': none')
+        #: the bundling processes' vessels, one block each (run_plan's layout)
+        self.bundle_blocks = self._bundle_blocks(bundles, scenario)
+        bundled = {v for block in self.bundle_blocks for v in block}
         #: messages each topic must have for the bag to be complete
         self.expected = {t: n for t, (_, n) in topics.items()}
         self._odom_at_end: set[str] = set()
@@ -197,8 +213,17 @@ class RecorderNode(Node):
             self.counts[name] = 0
             self.order[name] = StampOrder(window_ns)
             self.handlers[name] = self._callback(name)
+            if (parse_topic(name) or ('',))[0] in bundled:
+                continue                      # taken from the bundles
             self.inputs.append(self.create_subscription(msg_type, name, self.handlers[name],
                                                         DATA_QOS, raw=True))
+        #: topic id -> (topic, handler) of the bundled topics (wire.bundle's framing)
+        self._bundled: dict[int, tuple[str, Callable[[bytes], None]]] = {
+            i: (name, self.handlers[name]) for name, i in bundle_framing.topic_ids(
+                topics).items() if (parse_topic(name) or ('',))[0] in bundled}
+        self.bundle_sub = (self.create_subscription(UInt8MultiArray, BUNDLE_TOPIC,
+                                                    self._on_bundle, DATA_QOS, raw=True)
+                           if self.bundle_blocks else None)
         self.writer.add_topic(SCENARIO_TOPIC, STRING, QosPreset.TRANSIENT_LOCAL)
         string_cls = get_typestore(Stores.ROS2_JAZZY).types[STRING]
         self.writer.write(SCENARIO_TOPIC, 0, string_cls(data=text))
@@ -234,7 +259,67 @@ class RecorderNode(Node):
         """Lean-loop hint: with ``quiet_inputs``, the DDS data subscriptions once connected
         (messages may be taken up to ``runner.QUIET_S`` late: the bag is written in stamp
         order whatever the arrival, and the watchdog counts in seconds)."""
-        return list(self.inputs) if self.quiet_inputs and self.barrier.announced else []
+        if not (self.quiet_inputs and self.barrier.announced):
+            return []
+        return list(self.inputs) + ([self.bundle_sub] if self.bundle_sub else [])
+
+    def _bundle_blocks(self, text: Any, scenario: Any) -> list[list[str]]:
+        """The ``bundles`` parameter's blocks of vessels, checked against the scenario."""
+        if not isinstance(text, str):
+            raise StartupError(f'parameter bundles: must be a string (got {text!r})')
+        if not text.strip():
+            return []
+        if scenario is None:
+            raise StartupError('parameter bundles: not with plan_file (a replay has no '
+                               'bundling processes)')
+        try:
+            blocks = [parse_vessels(block) for block in text.split(';')]
+        except ConfigError as err:
+            raise StartupError(f'parameter bundles: {err}') from err
+        names = [v for block in blocks for v in block]
+        unknown = [v for v in names if v not in scenario.vessels]
+        if unknown or len(set(names)) != len(names) or not all(blocks):
+            why = (f'{", ".join(unknown)} not a vessel of {scenario.source}' if unknown
+                   else 'names a vessel twice' if len(set(names)) != len(names)
+                   else 'an empty block')
+            raise StartupError(f'parameter bundles: {why} (got {text!r})')
+        return blocks
+
+    def _bundle_gaps(self) -> list[str]:
+        """What the bundle reader still waits for: a publisher per bundling process."""
+        if self.bundle_sub is None:
+            return []
+        have, want = self.bundle_sub.get_publisher_count(), len(self.bundle_blocks)
+        return [f'{BUNDLE_TOPIC} has {have} of {want} publishers'] if have < want else []
+
+    def _on_bundle(self, data: bytes) -> None:
+        """A bundle: each record to its topic's handler, as if it came on that topic."""
+        if self.writer is None:
+            return
+        try:
+            records = bundle_framing.unpack(data)
+        except bundle_framing.BundleError as err:
+            self._skip(BUNDLE_TOPIC, 'malformed bundle', f': {err}')
+            return
+        for topic_id, payload in records:
+            known = self._bundled.get(topic_id)
+            if known is None:
+                self._skip(BUNDLE_TOPIC, 'unknown topic id',
+                           f': {topic_id} (the bundled topics: {len(self._bundled)})')
+            elif len(payload) < bundle_framing.MIN_MESSAGE:
+                self._skip(known[0], 'malformed message in a bundle',
+                           f' ({len(payload)} bytes)')
+            else:
+                known[1](payload)
+            if self.writer is None:
+                return                    # the last message closed the bag
+
+    def _skip(self, topic: str, reason: str, detail: str = '') -> None:
+        """Count and log a message left out of the bag."""
+        label = f'{topic}: {reason}'
+        self.skipped[label] = self.skipped.get(label, 0) + 1
+        self.get_logger().warning(f'not recorded: a message on {label}{detail}',
+                                  throttle_duration_sec=1.0)
 
     def poll(self) -> float:
         """Lean-loop hook: run the watchdog when due; seconds until the next check."""
@@ -290,7 +375,7 @@ class RecorderNode(Node):
         if self.exit_code is not None:
             return
         if not self.barrier.announced:          # join the run's start barrier when connected
-            self.barrier.update(not endpoint_gaps([], self.inputs))
+            self.barrier.update(not endpoint_gaps([], self.inputs) and not self._bundle_gaps())
         mismatch = self.barrier.mismatch_text()
         if mismatch is not None and self._t_last is None:
             self.close(EXIT_BAD_PARAMETER, mismatch)     # removes the empty bag

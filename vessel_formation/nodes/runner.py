@@ -55,8 +55,12 @@ class LeanLoop:
     of the wait set, empty wake-ups (nothing to take), seconds blocked in it, messages taken
     from DDS and delivered in process."""
 
-    def __init__(self, node: Any | Sequence[Any], *, in_process: bool = True) -> None:
+    def __init__(self, node: Any | Sequence[Any], *, in_process: bool = True,
+                 tasks: Sequence[Any] = ()) -> None:
         self.nodes = list(node) if isinstance(node, (list, tuple)) else [node]
+        #: polled like the nodes until they report ``finished``, but no nodes (no
+        #: subscriptions): the process's bundle to the recorder (nodes.bundle)
+        self.tasks = list(tasks)
         self.node = self.nodes[0]
         self.context = self.node.context
         self._local: deque[tuple[Callable[[bytes], None], bytes]] = deque()
@@ -153,7 +157,7 @@ class LeanLoop:
         # for a process of its own: its neighbours in a shared process would wait too
         batch_s = float(getattr(self.node, 'batch_s', 0.0)) if len(nodes) == 1 else 0.0
         while True:
-            live = [n for n in nodes if not n.finished]
+            live = [n for n in (*nodes, *self.tasks) if not n.finished]
             if not live:
                 return
             self.spin_once(min(n.poll() for n in live))
@@ -296,9 +300,12 @@ def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None, *,
 
 def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None = None, *,
               on_exit: Callable[[Any], None] | None = None,
-              drain_on_signal: bool = False) -> int:
+              drain_on_signal: bool = False,
+              tasks: Callable[[list[Any]], list[Any]] | None = None) -> int:
     """:func:`run_node` for several nodes in one process (one wait set): the status is the
-    first non-zero exit code of the nodes, else 0."""
+    first non-zero exit code of the nodes, else 0. ``tasks``: made from the nodes once they
+    exist, polled by the loop with them (:class:`LeanLoop`), stopped by a signal with them
+    and counted in the status (the process's bundle sender, ``nodes.bundle``)."""
     try:
         dds_profile.apply()                # past 32 participants on one host, loopback only
     except ConfigError as err:
@@ -315,18 +322,21 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
     try:
         for factory in factories:
             nodes.append(factory())
+        extra = tasks(nodes) if tasks is not None else []
         for node in nodes:
             if hasattr(node, 'allow_kill'):
                 node.allow_kill = True         # its own process: faults.kill is a real SIGKILL
         if drain_on_signal:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: [signalled.__setitem__(0, True)]
-                              + [n.request_stop() for n in nodes])
-        loop = LeanLoop(nodes)
+                              + [n.request_stop() for n in (*nodes, *extra)])
+        loop = LeanLoop(nodes, tasks=extra)
         loop.run()
         if os.environ.get(LOOP_STATS_VAR) == '1':
             nodes[0].get_logger().info(loop.summary())
-        codes = [int(n.exit_code) for n in nodes]
+            for task in extra:
+                nodes[0].get_logger().info(task.summary())
+        codes = [int(n.exit_code) for n in (*nodes, *extra)]
         status = next((c for c in codes if c != 0), 0)
         return status
     except StartupError as err:

@@ -26,6 +26,11 @@ at once and let the recorder drain and close its bag (exit 130)::
     ros2 run vessel_formation vessel_nodes --vessels vessel_2,vessel_3 --record --ros-args \\
         --params-file P.yaml -p out:=BAG
 
+With ``--bundle`` (a process that does not host the recorder, where the recorder's
+``bundles`` parameter names its vessels) the messages of its nodes reach the recorder in
+batches on ``/vessel_formation/bundle`` instead of per topic (:mod:`vessel_formation.nodes.
+bundle`); every topic is still published on DDS. ``run_plan`` sets both up.
+
 ``faults.kill`` of any of its nodes kills the whole process (as a crash would): with
 ``--vessels``, every vessel of the process (and with ``--record`` the recorder:
 ``run_plan`` then keeps the recorder in a process of its own).
@@ -60,7 +65,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--record', action='store_true', help='with --vessels: host the run\'s '
                    'recorder too (parameters out, force, ... as for the recorder executable); '
                    'its own nodes\' messages reach it in process')
+    p.add_argument('--bundle', action='store_true', help='send this process\'s topics to '
+                   'the recorder of another process in batches on /vessel_formation/bundle '
+                   '(its parameter bundles must name these vessels); every topic is still '
+                   'published on DDS')
     return p
+
+
+def bundle_task(nodes: list[Any]) -> list[Any]:
+    """The process's bundle sender (``run_nodes`` ``tasks``)."""
+    from vessel_formation.nodes.bundle import BundleSender
+
+    return [BundleSender(nodes)]
 
 
 def with_recorder(factories: Sequence[Callable[[], Any]]
@@ -133,12 +149,19 @@ def main(args: Any = None) -> int:
         opts = build_parser().parse_args(remove_ros_args(argv)[1:])
     except SystemExit as stop:                 # --help (0), or a usage error (2)
         return int(stop.code or 0)
+    if opts.record and opts.bundle:
+        print('error: --bundle: not with --record (the recorder\'s own process hands it its '
+              'topics in process)', file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    # a bundling process drains on a signal: its nodes stop at once, the last bundle goes out
+    bundled: dict[str, Any] = ({'tasks': bundle_task, 'drain_on_signal': True} if opts.bundle
+                               else {})
     if opts.vessels is None:                    # one vessel: the namespace names it
         if opts.record:
             print('error: --record: only with --vessels (the recorder joins a group '
                   'process)', file=sys.stderr)
             return EXIT_BAD_PARAMETER
-        return run_nodes(list(VESSEL_NODES), args)
+        return run_nodes(list(VESSEL_NODES), args, **bundled)
     try:
         vessels = parse_vessels(opts.vessels)
         if not vessels:
@@ -147,7 +170,7 @@ def main(args: Any = None) -> int:
         print(f'error: {err}', file=sys.stderr)
         return EXIT_BAD_PARAMETER
     if not opts.record:
-        return run_nodes(group_factories(vessels), args)
+        return run_nodes(group_factories(vessels), args, **bundled)
     factories, on_exit = with_recorder(group_factories(vessels))
     return run_nodes(factories, args, on_exit=on_exit, drain_on_signal=True)
 

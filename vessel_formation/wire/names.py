@@ -52,6 +52,10 @@ WRENCH_FIELDS: Mapping[str, str] = {
 SCENARIO_TOPIC = '/vessel_formation/scenario'
 #: every node's start-up announcement (digest, then "connected")
 READY_TOPIC = '/vessel_formation/ready'
+#: another process's recorded topics in batches to the recorder (vessel_formation.wire.bundle;
+#: internal, not recorded)
+BUNDLE_TOPIC = '/vessel_formation/bundle'
+UINT8_MULTI_ARRAY = 'std_msgs/msg/UInt8MultiArray'
 CLOCK_TOPIC = '/clock'
 #: how long a node waits for the whole graph to connect by default [s, wall time]
 STARTUP_TIMEOUT_S = 30.0
