@@ -145,9 +145,10 @@ def test_bench_rejects_bad_lists(capsys) -> None:
 
 def test_dds_deliveries_count_only_what_crosses_a_process() -> None:
     """The paper graph: 34 deliveries a step (12 to the recorder, 22 between nodes). With one
-    process per vessel the 18 between a vessel's own nodes go in process; what stays on DDS
-    is the recorder's 12 plus the leader's odometry to both followers' controllers and the
-    followers' to each other's (4). With groups, the recorder is in the last group process."""
+    process per vessel the 18 between a vessel's own nodes go in process and the recorder's
+    12 in bundles; what stays on DDS is the leader's odometry to both followers' controllers
+    and the followers' to each other's (4). With groups, the recorder is in the last group
+    process."""
     from pathlib import Path
 
     from vessel_formation.cli.bench.graph import (
@@ -161,20 +162,22 @@ def test_dds_deliveries_count_only_what_crosses_a_process() -> None:
     sc = load_scenario(Path(__file__).resolve().parents[1] / 'config' / 'paper_formation.yaml')
     assert deliveries_per_step(sc, recording=True) == 34
     assert dds_deliveries_per_step(sc, 'node') == 34
-    assert dds_deliveries_per_step(sc, 'vessel') == 16
+    # the recorder's 12 a step travel in bundles (run_plan.bundles_here): the ring's 4 cross
+    assert dds_deliveries_per_step(sc, 'vessel') == 16 - 12
     # the recorder runs in the last group process, which has the larger block (vessel_1 |
-    # vessel_2, vessel_3): what crosses is the leader's 4 topics to the recorder and its
-    # odometry to both followers' controllers
+    # vessel_2, vessel_3): what crosses is the leader's odometry to both followers'
+    # controllers (its 4 topics to the recorder go in bundles)
     assert process_of(sc, 'group', processes=2) == {'vessel_1': 0, 'vessel_2': 1,
                                                     'vessel_3': 1}
-    assert dds_deliveries_per_step(sc, 'group', processes=2) == 4 + 2
-    # one vessel per process: as one process per vessel, but the recorder's 4 of vessel_3
-    assert dds_deliveries_per_step(sc, 'group', processes=3) == 16 - 4
+    assert dds_deliveries_per_step(sc, 'group', processes=2) == 2
+    # one vessel per process: as one process per vessel
+    assert dds_deliveries_per_step(sc, 'group', processes=3) == 16 - 12
     # one process, the recorder's too: nothing crosses a process boundary
     assert dds_deliveries_per_step(sc, 'group', processes=1) == 0
     assert process_count(sc, 'group', processes=1) == 1
     assert process_count(sc, 'group', processes=3) == 3 and process_count(sc, 'vessel') == 4
-    # ... unless the scenario kills a node (run_plan then keeps the recorder on its own)
+    # ... unless the scenario kills a node (run_plan then keeps the recorder on its own,
+    # every topic to it over DDS)
     from dataclasses import replace
 
     from vessel_formation.faults import NodeKill

@@ -403,3 +403,90 @@ def test_simulator_at_sea_publishes_clock_once_per_step(ros_context: Any) -> Non
         assert sent == [encode_clock(0), encode_clock(10_000_000)]
     finally:
         sim.destroy_node()
+
+
+def test_bundle_framing_is_a_plain_uint8_multi_array_and_round_trips() -> None:
+    """wire.bundle: the bytes a typed subscriber (`ros2 topic echo`) reads as a
+    std_msgs/UInt8MultiArray whose data is the records, and unpack gives them back."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import UInt8MultiArray
+
+    from vessel_formation.wire import bundle
+
+    messages = [(3, b'\x00\x01\x00\x00' + bytes(range(20))), (0, b'\x00\x01\x00\x00' * 5)]
+    parts = [x for tid, m in messages for x in (bundle.record_head(tid, m), m)]
+    size = sum(map(len, parts))
+    packed = bundle.pack(parts, size)
+    assert deserialize_message(packed, UInt8MultiArray).data.tobytes() == b''.join(parts)
+    assert packed == serialize_message(UInt8MultiArray(data=b''.join(parts)))
+    assert bundle.unpack(packed) == messages
+    assert bundle.unpack(bundle.pack([], 0)) == []
+
+
+def test_recorder_rejects_malformed_bundles_and_unknown_topic_ids(ros_context, tmp_path,
+                                                                  capfd) -> None:
+    """A recorder whose `bundles` names vessel_1 takes that vessel's topics from bundles (no
+    reader of its own on them) and the rest per topic. A bundle cut short (its data length,
+    a record header or a record), of another layout, with an unknown topic id (or one of a
+    topic not bundled here) or a message too short for a header is left out, counted under
+    its reason and logged, never a crash; good records around it are recorded. Bad
+    `bundles` values fail at start naming the parameter."""
+    from vessel_formation.nodes.recorder import RecorderNode, scenario_keys
+    from vessel_formation.wire import bundle
+    from vessel_formation.wire.names import BUNDLE_TOPIC
+
+    def recorder(bundles: str, out: Path) -> RecorderNode:
+        return RecorderNode(context=ros_context, parameter_overrides=[
+            Parameter('scenario_file', value=str(PAPER)), Parameter('out', value=str(out)),
+            Parameter('duration_s', value=0.05), Parameter('bundles', value=bundles)])
+
+    for bad, problem in (('vessel_9', 'vessel_9 not a vessel of'),
+                         ('vessel_1;vessel_1', 'names a vessel twice'),
+                         ('vessel_1,,vessel_2', 'expects comma-separated vessel names')):
+        with pytest.raises(StartupError, match=f'parameter bundles: .*{problem}'):
+            recorder(bad, tmp_path / 'bad')
+        assert not (tmp_path / 'bad').exists()
+    rec = recorder('vessel_1', tmp_path / 'bag')
+    try:
+        subscribed = {sub.topic_name for sub in rec.inputs}
+        assert not any(t.startswith('/vessel_1/') for t in subscribed)
+        assert '/vessel_2/odom' in subscribed and rec.bundle_sub is not None
+        assert rec._bundle_gaps() == [f'{BUNDLE_TOPIC} has 0 of 1 publishers']
+        ids = bundle.topic_ids(k.topic for k in scenario_keys(load_scenario(PAPER)))
+        codec = OdometryCodec('map', 'vessel_1/base_link')
+        odom = [codec.encode(k * 10_000_000, 1.0 * k, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+                for k in range(3)]
+
+        def packed(*records: tuple[int, bytes]) -> bytes:
+            parts = [x for tid, m in records for x in (bundle.record_head(tid, m), m)]
+            return bundle.pack(parts, sum(map(len, parts)))
+
+        good = packed((ids['/vessel_1/odom'], odom[0]))
+        rec._on_bundle(good[:-1])                                   # data length past the end
+        rec._on_bundle(good[:16] + good[16:20])                     # ... so is this
+        cut = packed((ids['/vessel_1/odom'], odom[1]))
+        short = cut[:12] + bundle._U32.pack(3) + cut[16:19]         # a record header cut short
+        rec._on_bundle(short)
+        rec._on_bundle(b'\x00\x01\x00\x00' + bundle._U32.pack(1) + bytes(16))   # a layout
+        rec._on_bundle(b'\x01\x02')                                 # not even a header
+        rec._on_bundle(packed((ids['/vessel_1/odom'], odom[0]), (999, odom[1]),
+                              (ids['/vessel_2/odom'], odom[1]),
+                              (ids['/vessel_1/control_wrench'], b'\x00\x01\x00\x00'),
+                              (ids['/vessel_1/odom'], odom[1])))
+        assert rec.counts['/vessel_1/odom'] == 2
+        assert rec.skipped == {f'{BUNDLE_TOPIC}: malformed bundle': 5,
+                               f'{BUNDLE_TOPIC}: unknown topic id': 2,
+                               '/vessel_1/control_wrench: malformed message in a bundle': 1}
+        rec.close(EXIT_TIMEOUT, 'test over')
+    finally:
+        rec.destroy_node()
+    err = capfd.readouterr().err
+    assert 'not recorded: a message on /vessel_formation/bundle: malformed bundle: data ' \
+           'length' in err, err
+    assert 'not recorded: 5 messages on /vessel_formation/bundle: malformed bundle' in err
+    from rosbags.rosbag2 import Reader
+
+    with Reader(tmp_path / 'bag') as reader:
+        got = [(c.topic, t, bytes(d)) for c, t, d in reader.messages()
+               if c.topic.startswith('/vessel_') and c.topic != '/vessel_formation/scenario']
+    assert got == [('/vessel_1/odom', 0, odom[0]), ('/vessel_1/odom', 10_000_000, odom[1])]

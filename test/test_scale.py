@@ -204,17 +204,30 @@ MODE_ARGS = {'node': ['--process-per', 'node'], 'vessel': ['--process-per', 'ves
              'group_own': ['--process-per', 'group', '--processes', '2', '--recorder', 'own']}
 
 
+def plan_lines(scenario: Path, mode: str) -> list[str]:
+    """run_plan's process lines of a recorded run in ``mode`` (:data:`MODE_ARGS`)."""
+    from vessel_formation.cli.run_plan import plan
+
+    args = MODE_ARGS[mode]
+    return plan(scenario, duration_s=None, mode='lockstep', rate_factor=1.0,
+                input_timeout_s=10.0, recording=True, recording_here=True,
+                process_per=args[1], processes=2 if '--processes' in args else None,
+                recorder='own' if '--recorder' in args else None)[1]
+
+
 @pytest.mark.parametrize(('n', 'modes'), [(3, ('vessel', 'node', 'group')),
                                           (6, ('vessel', 'node', 'group', 'group_own'))])
 def test_per_vessel_per_group_and_per_node_give_identical_bags(
         tmp_path: Path, ros_domain: int, n: int, modes: tuple[str, ...]) -> None:
     """`vessel_nodes` passes messages between the nodes of its process in process (and still
     publishes every topic on DDS): the bag of one process per vessel, and of two group
-    processes (`--process-per group --processes 2`: at N = 6 three vessels each, a ring edge
-    and every vessel's own topics in process, the other edges across), with the recorder in
-    the second group process (its vessels' topics reach it in process, the others' over DDS)
-    or at N = 6 in one of its own, is the one-process-per-node bag and `simulate`'s, every
-    topic's messages byte for byte, every topic complete."""
+    processes (`--process-per group --processes 2`: at N = 6 two and four vessels, a ring
+    edge and every vessel's own topics in process, the other edges across), with the recorder
+    in the second group process (its vessels' topics reach it in process, the others' in
+    bundles) or at N = 6 in one of its own, is the one-process-per-node bag (every topic to
+    the recorder over DDS) and `simulate`'s, every topic's messages byte for byte, every topic
+    complete. Every vessel_nodes process that does not host the recorder sends it its topics
+    in bundles (`--bundle`), each message once."""
     scenario = tmp_path / f'n{n}.yaml'
     assert generate.main(['--n', str(n), '--duration', '1', '--out', str(scenario)]) == 0
     env = dict(_local_env(ros_domain), VESSEL_FORMATION_LOOP_STATS='1')   # loop counters
@@ -232,6 +245,15 @@ def test_per_vessel_per_group_and_per_node_give_identical_bags(
                            proc.stderr)
         assert len(links) == 1, proc.stderr[-3000:]
         assert (int(links[0]) > 0) == (mode == 'group'), (mode, links)
+        # every vessel_nodes process but the recorder's sent its topics in bundles (each
+        # vessel's 4 topics x 101 messages; run_plan's --bundle lines), one per node none
+        sent = [int(k) for k in re.findall(r'bundles: (\d+) messages in \d+ bundles',
+                                           proc.stderr)]
+        lines = [ln for ln in plan_lines(scenario, mode) if ln.endswith(' --bundle')]
+        vessels = sum(len(ln.split()[3].split(',')) if '--vessels' in ln else 1
+                      for ln in lines)
+        assert len(sent) == len(lines) and sum(sent) == 4 * 101 * vessels, (mode, sent)
+        assert (vessels > 0) == (mode != 'node'), mode
     bags['simulate'] = tmp_path / 'simulate'
     assert simulate.main([str(scenario), '--out', str(bags['simulate']), '--quiet']) == 0
     want = read_run_bag(bags['node'])

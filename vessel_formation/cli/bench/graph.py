@@ -100,8 +100,11 @@ def dds_deliveries_per_step(scenario: Any, process_per: str, processes: int | No
     """The deliveries of a step that cross a process boundary, so pay the DDS transport:
     all of them with one process per node; with one process per vessel or group, all but
     those between nodes of one process (handed over in process,
-    ``nodes.base.link_in_process``): the recorder's -- but those of the vessels of the group
-    process that hosts it -- and a group's edges to other groups."""
+    ``nodes.base.link_in_process``) and the recorder's (those of the vessels of the group
+    process that hosts it in process, the other processes' in bundles, ``run_plan.
+    bundles_here``: one DDS message per process every ``nodes.base.BATCH_MS``, not counted
+    here): a process's edges to other processes."""
+    from vessel_formation.cli.run_plan import bundles_here
     from vessel_formation.lockstep import scenario_engines
 
     total = deliveries_per_step(scenario, recording=True)
@@ -111,8 +114,10 @@ def dds_deliveries_per_step(scenario: Any, process_per: str, processes: int | No
     engines = scenario_engines(scenario)
     own = sum(1 for e in engines for key in e.inboxes
               if where[key.vessel] == where[e.vessel])
-    recorded_here = sum(1 for e in engines if where[e.vessel] == host)
-    return total - own - recorded_here
+    bundled = bundles_here(scenario, process_per=process_per, recording_here=True,
+                           split=False)
+    recorded = sum(1 for e in engines if bundled or where[e.vessel] == host)
+    return total - own - recorded
 
 
 def graph_run(scenario_file: Path, duration: float | None, domain: int, *,
