@@ -425,7 +425,8 @@ def test_run_plan_puts_the_recorder_in_the_last_group_process_where_it_can(
     """An unsplit --process-per group run that records here: the last group process hosts the
     recorder (`--record`); --recorder own, a split run, faults.kill, another --process-per or
     no recorder here keep it in a process of its own; asking for `group` where it cannot be
-    is an error naming the reason."""
+    is an error naming the reason. The vessel_nodes processes that do not host it send it
+    their topics in bundles where the plan knows every process (not split, no kill)."""
     from vessel_formation.cli.run_plan import plan
     from vessel_formation.errors import ConfigError
 
@@ -433,16 +434,34 @@ def test_run_plan_puts_the_recorder_in_the_last_group_process_where_it_can(
         return plan(scenario, duration_s=None, mode='lockstep', rate_factor=1.0,
                     input_timeout_s=10.0, recording=True, **kw)[1]
 
+    def params(scenario: Path = PAPER, **kw: object) -> dict:
+        return plan(scenario, duration_s=None, mode='lockstep', rate_factor=1.0,
+                    input_timeout_s=10.0, recording=True, **kw)[0]
+
     group = {'process_per': 'group', 'processes': 2}
     # the recorder's process takes the larger block: its vessels' topics cost it less than
     # the others' DDS writes to it cost theirs (run_plan.RECORDER_REMOTE_COST)
+    # ... and the other process sends it its topics in bundles (--bundle; the recorder's
+    # bundles parameter names their vessels, one block per process)
     assert lines(**group, recording_here=True) == [
-        '/ vessel_nodes --vessels vessel_1',
+        '/ vessel_nodes --vessels vessel_1 --bundle',
         '/ vessel_nodes --vessels vessel_2,vessel_3 --record']
+    assert params(**group, recording_here=True)['/recorder'] == {
+        'ros__parameters': {'bundles': 'vessel_1'}}
     assert lines(**group, recording_here=True, recorder='group') == lines(
         **group, recording_here=True)
     plain = ['/ vessel_nodes --vessels vessel_1,vessel_2', '/ vessel_nodes --vessels vessel_3']
-    assert lines(**group, recording_here=True, recorder='own') == plain
+    assert lines(**group, recording_here=True, recorder='own') == [
+        line + ' --bundle' for line in plain]
+    assert params(**group, recording_here=True, recorder='own')['/recorder'] == {
+        'ros__parameters': {'bundles': 'vessel_1,vessel_2;vessel_3'}}
+    assert lines(process_per='vessel', recording_here=True) == [
+        f'/vessel_{i} vessel_nodes --bundle' for i in (1, 2, 3)]
+    assert params(process_per='vessel', recording_here=True)['/recorder'] == {
+        'ros__parameters': {'bundles': 'vessel_1;vessel_2;vessel_3'}}
+    # no bundles: one process per node, the recorder on another host, a split run, a kill
+    assert '/recorder' not in params(recording_here=True)
+    assert '/recorder' not in params(**group)
     assert lines(**group) == plain                               # --remote-recorder
     assert lines(**group, recording_here=True, vessels=['vessel_1', 'vessel_2', 'vessel_3']
                  ) == plain                                      # a split run
@@ -453,6 +472,7 @@ def test_run_plan_puts_the_recorder_in_the_last_group_process_where_it_can(
     killed.write_text(text + '\nfaults:\n  kill:\n    - {node: /vessel_1/observer, at_s: 1.0}\n',
                       encoding='utf-8')
     assert lines(killed, **group, recording_here=True) == plain
+    assert '/recorder' not in params(killed, process_per='vessel', recording_here=True)
     for kw, match in (({**group, 'recorder': 'group'}, 'needs the recorder on this host'),
                       ({'process_per': 'vessel', 'recorder': 'group', 'recording_here': True},
                        'only with --process-per group'),
