@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -73,7 +74,8 @@ def test_process_memory_sees_the_children_and_their_labels() -> None:
                          'observer']) == bench_memory.WRAPPER
 
 
-@pytest.mark.timeout(graph_timeout(0.5, runs=6, processes=True, extra_s=10.0))
+# extra_s: three in-process core runs beside the multi-process ones (child processes)
+@pytest.mark.timeout(graph_timeout(0.5, runs=6, processes=True, extra_s=40.0))
 def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
     """N = 3 for half a simulated second in every mode; JSON keys present, numbers > 0."""
     code = bench.main(['--domain', str(ros_domain), '--repeat', '1', '--pairs', '50',
@@ -130,6 +132,14 @@ def test_bench_smoke_run_prints_every_part(ros_domain: int, capsys) -> None:
     best = max(rows[v]['steps_per_s']
                for v in ('process_per_vessel', 'process_per_node', 'process_per_group'))
     assert ratios['graph_vs_core']['3'] == pytest.approx(best / rows['core']['steps_per_s'])
+    for v in ('process_per_vessel', 'process_per_node', 'process_per_group'):
+        graph, core = rows[v]['runs_steps_per_s'], rows[v]['runs_core_beside_steps_per_s']
+        assert len(graph) == len(core) and all(c > 0 for c in core)
+        assert rows[v]['vs_core_beside'] == pytest.approx(statistics.median(
+            g / c for g, c in zip(graph, core, strict=True)))
+    best_row = max(('process_per_vessel', 'process_per_node', 'process_per_group'),
+                   key=lambda v: rows[v]['steps_per_s'])
+    assert ratios['graph_vs_core_beside']['3'] == rows[best_row]['vs_core_beside']
     assert set(result['startup_s']) == {'process_per_node', 'process_per_vessel',
                                         'process_per_group'}
     assert all(result['startup_s'][v]['3'] > 0 for v in result['startup_s'])

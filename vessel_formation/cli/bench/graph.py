@@ -272,20 +272,33 @@ def scaling(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def steps_per_s(run: dict[str, Any]) -> float:
+    """Simulated steps per wall second of one run's stepping phase."""
+    return run['steps'] / run['wall_run_s']
+
+
 def graph_row(n: int, edges: int, mode: str, scenario: Any, runs: list[dict[str, Any]],
                name: str) -> dict[str, Any]:
     """One node_graph row: medians over the repetitions of one (N, mode)."""
     def med(key: str) -> float:
         return statistics.median(r[key] for r in runs)
 
-    steps_per_s = statistics.median(r['steps'] / r['wall_run_s'] for r in runs)
+    rates = [steps_per_s(r) for r in runs]
+    median = statistics.median(rates)
     row: dict[str, Any] = {
         'n': n, 'mode': mode, 'scenario': name, 'edges': edges, 'steps': runs[0]['steps'],
-        'rate_hz': scenario.rate_hz, 'steps_per_s': steps_per_s,
-        'real_time_factor': steps_per_s / scenario.rate_hz,
-        'us_per_step': 1e6 / steps_per_s,
-        'us_per_step_per_n_plus_edges': 1e6 / steps_per_s / (n + edges),
-        'runs_steps_per_s': [r['steps'] / r['wall_run_s'] for r in runs]}
+        'rate_hz': scenario.rate_hz, 'steps_per_s': median,
+        'real_time_factor': median / scenario.rate_hz,
+        'us_per_step': 1e6 / median,
+        'us_per_step_per_n_plus_edges': 1e6 / median / (n + edges),
+        'runs_steps_per_s': rates}
+    beside = [r.get('core_beside_steps_per_s') for r in runs]
+    if all(beside):
+        # the core run right after each graph run: the machine's speed drifts (2x within a
+        # minute seen here), so a ratio of runs seconds apart says more than one of medians
+        row['runs_core_beside_steps_per_s'] = beside
+        row['vs_core_beside'] = statistics.median(
+            g / c for g, c in zip(rates, beside, strict=True))
     if mode == 'in_process':
         row['core_us_per_vessel_step'] = {
             k: statistics.median(r['core_us_per_vessel_step'][k] for r in runs)
@@ -330,6 +343,9 @@ def measure_sweep(args: Any, domain: int, work: Path,
                         runs.append(graph_run(
                             path, None, domain, mem_interval=args.mem_interval,
                             timeout_s=args.timeout, process_per=PROCESS_PER[mode]))
+                        if 'in_process' in args.modes:
+                            runs[-1]['core_beside_steps_per_s'] = steps_per_s(
+                                worker('core', path, domain))
                     else:
                         runs.append(worker('core' if mode == 'in_process' else 'rclpy',
                                             path, domain))

@@ -21,14 +21,18 @@ def ratios(result: dict[str, Any], sweep: Sequence[dict[str, Any]]) -> dict[str,
                   if r.get('scenario') == 'paper'), None)
     rt = result.get('dds_round_trips_per_s')
     pv, pn = rate(3, 'multi_process_per_vessel'), rate(3, 'multi_process')
-    graph_vs_core = {}
+    graph_vs_core, beside = {}, {}
     for n in sorted({r['n'] for r in sweep}):
         core = rate(n, 'in_process')
-        best = max((x for x in (rate(n, mode) for mode in PROCESS_PER) if x), default=None)
-        graph_vs_core[str(n)] = best / core if best and core else None
+        rows = [r for r in sweep if r['n'] == n and r['mode'] in PROCESS_PER
+                and r.get('steps_per_s')]
+        best = max(rows, key=lambda r: r['steps_per_s'], default=None)
+        graph_vs_core[str(n)] = best['steps_per_s'] / core if best and core else None
+        beside[str(n)] = best.get('vs_core_beside') if best else None
     return {'paper_graph_vs_lean_round_trip': paper / rt if paper and rt else None,
             'per_vessel_vs_per_node_n3': pv / pn if pv and pn else None,
             'graph_vs_core': graph_vs_core,
+            'graph_vs_core_beside': beside,
             'graph_vs_transport_estimate': transport_estimates(result, result.get(
                 'node_graph', []))}
 
@@ -129,6 +133,11 @@ def table(result: dict[str, Any], rows: dict[str, list[float]]) -> str:
                   f"{fmt(rat['paper_graph_vs_lean_round_trip'])}; per vessel / per node at "
                   f"N = 3 {fmt(rat['per_vessel_vs_per_node_n3'])}; best graph / core: "
                   + ', '.join(f'N = {n} {fmt(x)}' for n, x in rat['graph_vs_core'].items())]
+        beside = rat.get('graph_vs_core_beside') or {}
+        if any(beside.values()):
+            lines.append('best graph / core, each graph run over the core run right after '
+                         'it (median): ' + ', '.join(f'N = {n} {fmt(x)}'
+                                                     for n, x in beside.items()))
         est = rat.get('graph_vs_transport_estimate') or {}
         if est:
             parts = [f"{k} {v['transport_steps_per_s']:.0f} "
