@@ -1,6 +1,8 @@
 """The manual against the code: every executable of setup.py has a home in docs/ (the index
 of docs/executables.md links it), that home names every option of its ``--help``, and every
-parameter a node declares is in the parameter tables with the nodes that declare it.
+parameter a node declares is in the parameter tables with the nodes that declare it; the
+user-facing shell scripts' options are in their homes too, and node_graph.md's usage blocks
+are the scripts' own.
 
 Options come from the executables' own argparse parsers (``build_parser()``, or the parser
 ``main(['--help'])`` builds, caught before it parses); parameters from the nodes themselves,
@@ -13,6 +15,7 @@ import ast
 import importlib
 import inspect
 import re
+import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -186,6 +189,54 @@ def test_the_index_lists_exactly_the_executables() -> None:
     assert listed == set(EXECUTABLES), \
         f'executables.md index: missing {sorted(set(EXECUTABLES) - listed)}, ' \
         f'unknown {sorted(listed - set(EXECUTABLES))}'
+
+
+# ------------------------------------------------------------------ the shell scripts
+#: each user-facing script of scripts/ -> its home (page, section anchor); test.sh passes its
+#: options to pytest and setup.sh has none
+SCRIPT_HOMES = {'run_formation.sh': (DOCS / 'node_graph.md', 'the-scripts'),
+                'replay_reestimate.sh': (DOCS / 'node_graph.md', 'the-scripts'),
+                'reproduce_paper.sh': (DOCS / 'results.md', '')}
+SCRIPT_OPTION = re.compile(r'(?<![\w-])--[a-z][a-z-]*')
+
+
+def script_help(script: str) -> str:
+    """What ``bash scripts/<script> --help`` prints (it starts nothing)."""
+    done = subprocess.run(['bash', str(ROOT / 'scripts' / script), '--help'],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert done.returncode == 0, f'{script} --help: exit {done.returncode}: {done.stderr}'
+    return done.stdout + done.stderr
+
+
+def script_usage(script: str) -> list[str]:
+    """The usage lines of the script's ``--help``: from the first naming ``scripts/`` to the
+    first blank one (prose below may name other programs' options, e.g. bag_player's)."""
+    lines = script_help(script).splitlines()
+    start = next(i for i, line in enumerate(lines) if 'scripts/' in line)
+    end = next((i for i in range(start, len(lines)) if not lines[i].strip()), len(lines))
+    return lines[start:end]
+
+
+@pytest.mark.parametrize('script', sorted(SCRIPT_HOMES))
+def test_every_option_of_every_script_is_in_its_home(script: str) -> None:
+    page, anchor = SCRIPT_HOMES[script]
+    text = section(page, anchor) if anchor else page.read_text(encoding='utf-8')
+    found = sorted(set(SCRIPT_OPTION.findall('\n'.join(script_usage(script)))))
+    assert found, f'{script} --help names no option: the pattern no longer reads it'
+    missing = [o for o in found if not mentions(text, o)]
+    where = page.name + (f'#{anchor}' if anchor else '')
+    assert not missing, f'{script}: options of --help not documented in {where}: {missing}'
+
+
+@pytest.mark.parametrize('script', ['run_formation.sh', 'replay_reestimate.sh'])
+def test_the_scripts_usage_in_the_manual_is_the_scripts_own(script: str) -> None:
+    """The usage block of node_graph.md is the one ``--help`` prints, line for line."""
+    usage = [line[2:] for line in script_usage(script)]      # --help indents it by two
+    doc = section(*SCRIPT_HOMES[script]).splitlines()
+    at = next((i for i, line in enumerate(doc) if line == usage[0]), None)
+    assert at is not None, f'node_graph.md#the-scripts: no usage line {usage[0]!r}'
+    assert doc[at:at + len(usage)] == usage, \
+        f'node_graph.md#the-scripts: the usage of {script} differs from its --help'
 
 
 # ------------------------------------------------------------------ the nodes' parameters
