@@ -174,12 +174,13 @@ def test_dds_deliveries_count_only_what_crosses_a_process() -> None:
     assert dds_deliveries_per_step(sc, 'node') == 34
     # the recorder's 12 a step travel in bundles (run_plan.bundles_here): the ring's 4 cross
     assert dds_deliveries_per_step(sc, 'vessel') == 16 - 12
-    # the recorder runs in the last group process, which has the larger block (vessel_1 |
-    # vessel_2, vessel_3): what crosses is the leader's odometry to both followers'
-    # controllers (its 4 topics to the recorder go in bundles)
-    assert process_of(sc, 'group', processes=2) == {'vessel_1': 0, 'vessel_2': 1,
+    # the recorder runs in the last group process, which has the smaller block (vessel_1,
+    # vessel_2 | vessel_3): what crosses is the odometry of vessel_1 and vessel_2 to
+    # vessel_3's controller and vessel_3's to vessel_2's (the first process's 8 topics to the
+    # recorder go in bundles)
+    assert process_of(sc, 'group', processes=2) == {'vessel_1': 0, 'vessel_2': 0,
                                                     'vessel_3': 1}
-    assert dds_deliveries_per_step(sc, 'group', processes=2) == 2
+    assert dds_deliveries_per_step(sc, 'group', processes=2) == 3
     # one vessel per process: as one process per vessel
     assert dds_deliveries_per_step(sc, 'group', processes=3) == 16 - 12
     # one process, the recorder's too: nothing crosses a process boundary

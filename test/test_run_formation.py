@@ -404,10 +404,10 @@ def test_run_plan_groups_contiguous_blocks_of_the_scenario_order(tmp_path: Path)
                 input_timeout_s=10.0, recording=True, process_per='group',
                 processes=2)[0]['/vessel_1/vessel_sim'] == params['/vessel_1/vessel_sim']
     assert vessel_blocks(list('abcde'), 2) == [list('abc'), list('de')]
-    # the last block hosts the recorder: 1.4 times the others' share
+    # the last block hosts the recorder: 0.8 times the others' share
     assert [[len(x) for x in vessel_blocks([str(i) for i in range(n)], p, recorder_last=True)]
             for n, p in ((12, 2), (24, 2), (12, 3), (3, 3), (2, 2), (1, 1))] == [
-        [5, 7], [10, 14], [4, 3, 5], [1, 1, 1], [1, 1], [1]]
+        [7, 5], [13, 11], [5, 4, 3], [1, 1, 1], [1, 1], [1]]
     assert plan(scenario, duration_s=None, mode='lockstep', rate_factor=1.0,
                 input_timeout_s=10.0, recording=True, process_per='group', processes=2)[0][
         '/**']['ros__parameters']['startup_timeout_s'] == 40.0     # 5 s x (7 + 1)
@@ -439,15 +439,15 @@ def test_run_plan_puts_the_recorder_in_the_last_group_process_where_it_can(
                     input_timeout_s=10.0, recording=True, **kw)[0]
 
     group = {'process_per': 'group', 'processes': 2}
-    # the recorder's process takes the larger block: its vessels' topics cost it less than
-    # the others' DDS writes to it cost theirs (run_plan.RECORDER_REMOTE_COST)
-    # ... and the other process sends it its topics in bundles (--bundle; the recorder's
-    # bundles parameter names their vessels, one block per process)
+    # the recorder's process takes the smaller block: recording costs it more than the
+    # others' bundles to it cost theirs (run_plan.RECORDER_REMOTE_COST); the other process
+    # sends it its topics in bundles (--bundle; the recorder's bundles parameter names their
+    # vessels, one block per process)
     assert lines(**group, recording_here=True) == [
-        '/ vessel_nodes --vessels vessel_1 --bundle',
-        '/ vessel_nodes --vessels vessel_2,vessel_3 --record']
+        '/ vessel_nodes --vessels vessel_1,vessel_2 --bundle',
+        '/ vessel_nodes --vessels vessel_3 --record']
     assert params(**group, recording_here=True)['/recorder'] == {
-        'ros__parameters': {'bundles': 'vessel_1'}}
+        'ros__parameters': {'bundles': 'vessel_1,vessel_2'}}
     assert lines(**group, recording_here=True, recorder='group') == lines(
         **group, recording_here=True)
     plain = ['/ vessel_nodes --vessels vessel_1,vessel_2', '/ vessel_nodes --vessels vessel_3']

@@ -221,7 +221,7 @@ def test_per_vessel_per_group_and_per_node_give_identical_bags(
         tmp_path: Path, ros_domain: int, n: int, modes: tuple[str, ...]) -> None:
     """`vessel_nodes` passes messages between the nodes of its process in process (and still
     publishes every topic on DDS): the bag of one process per vessel, and of two group
-    processes (`--process-per group --processes 2`: at N = 6 two and four vessels, a ring
+    processes (`--process-per group --processes 2`: at N = 6 three vessels each, a ring
     edge and every vessel's own topics in process, the other edges across), with the recorder
     in the second group process (its vessels' topics reach it in process, the others' in
     bundles) or at N = 6 in one of its own, is the one-process-per-node bag (every topic to

@@ -45,13 +45,14 @@ def group_count(vessels: int, processes: int | None = None) -> int:
     return processes or min(default_processes(), max(1, vessels))
 
 
-#: the recorder's process takes this many times the others' share of the vessels: each vessel
-#: in it hands its 4 topics to the recorder in process instead of over DDS (N = 12, P = 2: 23
-#: DDS deliveries a step at 5 + 7 vessels against 27 at 6 + 6; measured, docs/performance.md
-#: "The recorder in a group process": both processes' CPU 27-30 s against 33 s for 4000
-#: steps, and the CPU a DDS write costs a vessel's process is about what recording costs the
-#: recorder's: 1.4 from py-spy of the two processes)
-RECORDER_REMOTE_COST = 1.4
+#: the recorder's process takes this many times the others' share of the vessels. Once 1.4
+#: (5 + 7 at N = 12), when the other processes wrote every topic to the recorder over DDS
+#: and a vessel in the recorder's process saved its DDS writes; since they send them in
+#: bundles (``--bundle``), a vessel there saves little and recording costs the process more
+#: than two vessels do: N = 12, P = 2, run-phase CPU per step of the two processes (other
+#: process / recorder's): 5 + 7 1240 / 1900 us, 6 + 6 1960 / 2450, 7 + 5 1620 / 1985
+#: (docs/performance.md, "The recorder's traffic in batches")
+RECORDER_REMOTE_COST = 0.8
 
 
 def vessel_blocks(vessels: Sequence[str], processes: int, *,
@@ -61,7 +62,7 @@ def vessel_blocks(vessels: Sequence[str], processes: int, *,
     near in the scenario's order, that leaves the fewest edges between processes.
 
     ``recorder_last``: the last process hosts the recorder; it gets ``RECORDER_REMOTE_COST``
-    times the others' share of the vessels (12 vessels in 2: 5 and 7; 24: 10 and 14)."""
+    times the others' share of the vessels (12 vessels in 2: 7 and 5; 24: 13 and 11)."""
     n = len(vessels)
     if recorder_last and processes > 1:
         last = min(n - (processes - 1), max(1, round(
