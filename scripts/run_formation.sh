@@ -5,7 +5,7 @@
 #                            [--mode lockstep|realtime] [--rate-factor F] [--timeout S]
 #                            [--startup-timeout S] [--vessels V1,V2] [--remote-recorder]
 #                            [--process-per node|vessel|group] [--processes P]
-#                            [--recorder own|group]
+#                            [--recorder own|group] [--log-dir DIR]
 #
 # Starts vessel_sim, disturbance_injector, observer and formation_controller for every vessel
 # (namespace /<vessel>), plus the recorder with --out; waits for the run to finish; stops every
@@ -19,15 +19,18 @@
 # A run split across hosts: each host starts only --vessels (comma-separated; '' for none) and
 # the recorder where --out is given, --remote-recorder where it runs elsewhere; every host uses
 # the same scenario, options and ROS_DOMAIN_ID, and the nodes wait for each other at start.
+# --log-dir DIR: each process's output (stdout and stderr) in a file of its own there
+# (DIR/vessel_1.observer.log, DIR/recorder.log, ...) instead of the console; a failed node is
+# named with its file and its first error line.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 
-usage() { sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,24p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_formation: $*" >&2; exit 2; }
 
 scenario="" out="" force=false duration="" mode=lockstep rate_factor=1.0 timeout=10
 startup_timeout="" vessels="" split=false remote_recorder=false process_per=node processes=""
-recorder=""
+recorder="" log_dir=""
 while (($#)); do
   case $1 in
     -h|--help) usage; exit 0 ;;
@@ -44,6 +47,7 @@ while (($#)); do
     --process-per) process_per=${2:?--process-per needs a value}; shift 2 ;;
     --processes) processes=${2:?--processes needs a value}; shift 2 ;;
     --recorder) recorder=${2:?--recorder needs a value}; shift 2 ;;
+    --log-dir) log_dir=${2:?--log-dir needs a value}; shift 2 ;;
     -*) die "unknown option $1 (see --help)" ;;
     *) [[ -z $scenario ]] || die "one scenario only (got $scenario and $1)"; scenario=$1; shift ;;
   esac
@@ -62,6 +66,11 @@ if [[ -n $out && -e $out && $force != true ]]; then
 fi
 if [[ $remote_recorder == true && -n $out ]]; then
   die "--remote-recorder and --out exclude each other (the recorder runs where --out is given)"
+fi
+if [[ -n $log_dir ]]; then
+  mkdir -p -- "$log_dir" 2>/dev/null && [[ -w $log_dir ]] ||
+    die "--log-dir: $log_dir: cannot create or write to it"
+  log_dir="$(cd "$log_dir" && pwd -P)"
 fi
 if [[ $split == true && -z ${ROS_DOMAIN_ID:-} ]]; then   # else each host picks its own
   die "a split run (--vessels, --remote-recorder) needs ROS_DOMAIN_ID set, the same on every host"
@@ -105,7 +114,7 @@ if [[ $split == true ]]; then   # say what this host starts and how it looks for
   echo "run_formation: split run, this host: $here; the rest joins from other hosts ($disc)" >&2
 fi
 
-NODES_PROG=run_formation NODES_WORK="$work"
+NODES_PROG=run_formation NODES_WORK="$work" NODES_LOG_DIR="$log_dir"
 nodes_traps
 
 rec_args=(-p "out:=$out")
@@ -132,6 +141,7 @@ failed=0
 nodes_wait "$timeout" || failed=1
 rm -rf "$work"
 if ((failed != 0)); then
+  [[ -n $log_dir ]] && echo "run_formation: every node's output is in $log_dir" >&2
   if [[ $split == true ]]; then
     echo "run_formation: this host ran part of a split run ($here); if its nodes gave up" \
       "waiting for the rest of the run, start it on the other hosts with the same scenario" \

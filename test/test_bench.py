@@ -201,3 +201,65 @@ def test_transport_estimate_is_cores_over_dds_deliveries_times_pair_cost() -> No
     assert est['paper']['ratio'] == pytest.approx(0.6)
     assert est['multi_process_per_vessel_n12']['ratio'] == pytest.approx(100.0 / 200.0)
     assert transport_estimates({'machine': {'cpus': 2}}, rows) == {}    # no pair measured
+
+
+def _log(path: Path, *lines: str) -> None:
+    path.write_text(''.join(f'{line}\n' for line in lines), encoding='utf-8')
+
+
+def test_failure_report_names_the_log_dir_and_quotes_the_earliest_errors(tmp_path: Path
+                                                                         ) -> None:
+    """The report of a failed run leads with where every process's output is, then the
+    earliest warnings and errors of any process (not the script's tail alone), the first
+    process to fail and its untimed error lines."""
+    from vessel_formation.cli.bench import logs
+
+    _log(tmp_path / 'vessel_1.observer.log',
+         '[INFO] [1000.5] [vessel_1.observer]: started',
+         '[ERROR] [1600.0] [vessel_1.observer]: the graph did not connect within 600 s')
+    _log(tmp_path / 'vessel_3.observer.log',
+         '[WARN] [1300.25] [vessel_3.observer]: not connected after 300 of 600 s',
+         'Timeout (0:02:30)!', 'error: something untimed')
+    _log(tmp_path / 'recorder.log', '[ERROR] [1650.0] [recorder]: stopped: wrote x (0 messages)')
+    _log(tmp_path / logs.SCRIPT_LOG,
+         'run_formation: /vessel_3/observer failed (exit 14; output: x)',
+         'run_formation: /vessel_1/observer failed (exit 3; output: y)',
+         'run_formation: nodes still running after a failure; stopping them: recorder,/v/a '
+         '(every node\'s output: z)')
+    text = logs.failure_report(tmp_path, 1, 612.0, earliest_count=2)
+    lines = text.splitlines()
+    assert str(tmp_path) in lines[0] and 'exit 1' in lines[0] and '612 s' in lines[0]
+    assert '2 of 3 processes failed (exit 3: 1, 14: 1)' in lines[1]
+    assert 'first to fail: /vessel_3/observer (exit 14)' in lines[1]
+    assert '2 still running after the failure, stopped by the script: recorder, /v/a' in text
+    earliest = text.index('earliest warnings and errors (2 of 3)')
+    warn = text.index('vessel_3.observer [WARN] not connected after 300')
+    err = text.index('vessel_1.observer [ERROR] the graph did not connect')
+    assert earliest < warn < err and '(0 messages)' not in text.split('its untimed')[0]
+    assert '  error: something untimed' in text
+    assert "run_formation.sh's last lines:" in text
+
+
+@pytest.mark.timeout(graph_timeout(1.0, processes=True, extra_s=60.0))
+def test_a_failed_multi_process_run_keeps_every_process_output(tmp_path: Path,
+                                                               ros_domain: int) -> None:
+    """A multi-process bench run that fails (a node killed by faults.kill) raises an error
+    whose first line names a directory that keeps every process's output, one file each."""
+    from vessel_formation.cli.bench.graph import graph_run
+
+    paper = Path(__file__).resolve().parents[1] / 'config' / 'paper_formation.yaml'
+    killed = tmp_path / 'killed.yaml'
+    killed.write_text(paper.read_text(encoding='utf-8') + '\nfaults:\n  kill:\n'
+                      '    - {node: /vessel_2/formation_controller, at_s: 0.2}\n',
+                      encoding='utf-8')
+    with pytest.raises(RuntimeError) as err:
+        graph_run(killed, 1.0, ros_domain, timeout_s=3.0, log_root=tmp_path / 'logs')
+    text = str(err.value)
+    kept = [p for p in (tmp_path / 'logs').iterdir() if p.is_dir()]
+    assert len(kept) == 1 and str(kept[0]) in text.splitlines()[0], text
+    names = {p.name for p in kept[0].iterdir()}
+    assert {'vessel_2.formation_controller.log', 'vessel_1.vessel_sim.log', 'recorder.log',
+            'run_formation.log'} <= names, names
+    assert 'first to fail: /vessel_2/formation_controller (exit ' in text, text
+    assert 'formation_controller [ERROR] faults.kill: this node dies' in text, text
+    assert 'waiting for /vessel_2/control_wrench' in text, text

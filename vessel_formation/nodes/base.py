@@ -20,6 +20,8 @@ Pacing and waiting use a steady wall clock, never ROS time.
 """
 from __future__ import annotations
 
+import ctypes
+import faulthandler
 import hashlib
 import heapq
 import math
@@ -110,6 +112,52 @@ EXIT_KILLED = 137
 
 MODES = ('lockstep', 'realtime')
 
+#: a node whose construction (creating its DDS endpoints) has not finished after this
+#: fraction of ``startup_timeout_s`` (at least STARTUP_GUARD_MIN_S) is ended by its start-up
+#: guard (:func:`startup_guard`), exit EXIT_STARTUP_HUNG: Fast DDS 2.14 can deadlock there
+#: for good under load, and the whole run then waited for it (docs/performance.md, "N = 24
+#: one process per node: a start-up that hangs in Fast DDS")
+STARTUP_GUARD_FRACTION = 0.25
+STARTUP_GUARD_MIN_S = 30.0
+#: exit status of a node process ended by its start-up guard (SIGALRM's number: the guard is
+#: an alarm whose handler is libc's ``_exit``); ``scripts/lib/nodes.sh`` starts it again once
+EXIT_STARTUP_HUNG = int(signal.SIGALRM)
+#: the guard acts only in a node process of its own (``runner.run_nodes`` turns it on), never
+#: in a process that merely constructs nodes (tests, tools)
+_guard = {'on': False, 'installed': False}
+
+
+def enable_startup_guard() -> None:
+    """Let :func:`startup_guard` act in this process (``runner.run_nodes``)."""
+    _guard['on'] = True
+
+
+def startup_guard(startup_timeout_s: float | None) -> None:
+    """Arm the start-up guard for a node's construction (None: disarm it, once constructed);
+    nothing unless :func:`enable_startup_guard` was called.
+
+    A deadlock inside Fast DDS (a receive thread holding the discovery mutex while it waits
+    for the event thread, which waits for that mutex: eProsima/Fast-DDS#6502) blocks the main
+    thread in ``create_publisher`` for good, holding the GIL, so no Python timer can end it.
+    The guard needs no GIL: ``faulthandler`` dumps every thread's Python stack at the
+    deadline, and a second later SIGALRM, whose handler is libc's ``_exit``, ends the process
+    with EXIT_STARTUP_HUNG."""
+    if not _guard['on']:
+        return
+    if startup_timeout_s is None:
+        signal.alarm(0)
+        faulthandler.cancel_dump_traceback_later()
+        return
+    if not _guard['installed']:
+        libc = ctypes.CDLL(None)
+        libc.signal.restype = ctypes.c_void_p
+        libc.signal.argtypes = (ctypes.c_int, ctypes.c_void_p)
+        libc.signal(int(signal.SIGALRM), ctypes.cast(libc._exit, ctypes.c_void_p))
+        _guard['installed'] = True
+    guard_s = max(STARTUP_GUARD_MIN_S, STARTUP_GUARD_FRACTION * startup_timeout_s)
+    faulthandler.dump_traceback_later(guard_s, exit=False)
+    signal.alarm(math.ceil(guard_s) + 1)
+
 
 READY_QOS = qos_profile(wire_qos.READY)
 
@@ -160,9 +208,12 @@ class StartBarrier:
     leave_together`): nobody is left who could wait for its readers' acknowledgements."""
 
     def __init__(self, node: Node, expected_nodes: int, digest: str | None = None, *,
-                 finishers: int | None = None) -> None:
+                 finishers: int | None = None, names: set[str] | None = None) -> None:
         self.node = node
         self.expected = expected_nodes
+        #: the run's node names where known (a start-up that does not connect names the
+        #: missing ones)
+        self.names = names
         self.digest = digest
         self.host = socket.gethostname()
         self.seen: set[str] = set()
@@ -256,8 +307,16 @@ class StartBarrier:
                 'run options (duration, rate)')
 
     def status(self) -> str:
-        names = ', '.join(sorted(self.seen))
-        return f'{len(self.seen)} of {self.expected} nodes ready ({names})'
+        """Who has announced; with ``names``, who has not, and which of those are not even in
+        the ROS graph (their process never created its endpoints: see its own output)."""
+        if self.names is None:
+            names = ', '.join(sorted(self.seen))
+            return f'{len(self.seen)} of {self.expected} nodes ready ({names})'
+        missing = sorted(self.names - self.seen)
+        absent = sorted(set(missing) - self.in_graph())
+        return (f'{len(missing)} of {self.expected} nodes not ready: {", ".join(missing)}'
+                + (f'; not in the ROS graph at all: {", ".join(absent)} (its process has not '
+                   'created its endpoints: look at its own output)' if absent else ''))
 
     def discovery_status(self) -> str:
         """How many nodes of the run this node discovered and heard announce themselves, and
@@ -285,6 +344,12 @@ def scenario_digest(scenario: Scenario) -> str:
 def run_node_count(scenario: Scenario, recording: bool) -> int:
     """Nodes of a run of ``scenario``: one per role and vessel, plus the recorder."""
     return len(scenario_engines(scenario)) + int(recording)
+
+
+def run_node_names(scenario: Scenario, recording: bool) -> set[str]:
+    """The fully qualified names of :func:`run_node_count`'s nodes."""
+    return ({node_path(e.vessel, e.role) for e in scenario_engines(scenario)}
+            | ({'/recorder'} if recording else set()))
 
 
 def run_finishers(scenario: Scenario, nodes: int) -> int:
@@ -469,6 +534,7 @@ class EngineNode(Node):
         self.scenario = self._load_scenario()
         self.vessel = self._vessel_param()
         batch_ms = self._declare_run_parameters()
+        startup_guard(self.startup_timeout_s)    # disarmed once constructed (run_nodes)
         self.scenario = self.configure(self.scenario)
         self._make_engine()
         self.exit_code: int | None = None
@@ -619,7 +685,9 @@ class EngineNode(Node):
                                f'(got {ready_nodes!r})')
         count = ready_nodes or run_node_count(self.scenario, self.recording)
         self.barrier = StartBarrier(self, count, self.digest,
-                                    finishers=run_finishers(self.scenario, count))
+                                    finishers=run_finishers(self.scenario, count),
+                                    names=None if ready_nodes else run_node_names(
+                                        self.scenario, self.recording))
 
     def quiet_subscriptions(self) -> list[Any]:
         """Lean-loop hint: subscriptions whose messages may be taken up to

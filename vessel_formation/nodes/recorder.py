@@ -43,6 +43,7 @@ from vessel_formation.nodes.base import (
     run_finishers,
     run_node_count,
     scenario_digest,
+    startup_guard,
 )
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
@@ -141,6 +142,7 @@ class RecorderNode(Node):
         self.startup_timeout_s = float(param('startup_timeout_s', STARTUP_TIMEOUT_S,
                                              'exit 3 if no publisher appears within this '
                                              'long [s, wall]'))
+        startup_guard(self.startup_timeout_s)    # disarmed once constructed (run_nodes)
         plan_file = param('plan_file', '', 'instead of scenario_file: a standalone replay\'s '
                           'plan (replay_plan): the topics to record, how many '
                           'messages each, and the bag\'s description')

@@ -33,7 +33,9 @@ from vessel_formation.nodes.base import (
     EXIT_INTERRUPTED,
     EXIT_OBSERVER_FAILED,
     StartupError,
+    enable_startup_guard,
     link_in_process,
+    startup_guard,
 )
 
 #: how often [s] the lean loop takes what its quiet subscriptions hold (LeanLoop._sort_quiet)
@@ -313,8 +315,10 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
     status = EXIT_INTERRUPTED
     signalled = [False]
     try:
-        for factory in factories:
+        enable_startup_guard()                 # a node that hangs in DDS while constructed
+        for factory in factories:              # ends (exit 14) instead of stalling the run
             nodes.append(factory())
+        startup_guard(None)                    # every node constructed (nodes.base)
         for node in nodes:
             if hasattr(node, 'allow_kill'):
                 node.allow_kill = True         # its own process: faults.kill is a real SIGKILL
@@ -350,6 +354,7 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
         status = 1
         return status
     finally:
+        startup_guard(None)                    # a node that failed to start: no guard left
         for node in nodes:
             if on_exit is not None:
                 on_exit(node)

@@ -136,6 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help='memory sampling period of multi-process runs [s]')
     p.add_argument('--timeout', type=float, default=30.0, metavar='S',
                    help='input timeout of the multi-process nodes [s, wall]')
+    p.add_argument('--log-dir', type=Path, default=None, metavar='DIR',
+                   help='where each multi-process run writes every process\'s output, in a '
+                        'directory of its own, removed when the run succeeds and kept (and '
+                        'named in the error) when it fails (default: the temporary '
+                        'directory, TMPDIR)')
     p.add_argument('--domain', type=int, default=None, metavar='ID',
                    help='ROS domain id of every run (default: a free one, reserved)')
     p.add_argument('--skip-pairs', action='store_true', help='no DDS pair measurements')
@@ -213,7 +218,8 @@ def _main(argv: list[str]) -> int:
             for rep in range(args.repeat):
                 _say(f'paper scenario, node graph, repetition {rep + 1}/{args.repeat}')
                 g = graph_run(args.scenario, args.duration, domain,
-                               mem_interval=args.mem_interval, timeout_s=args.timeout)
+                               mem_interval=args.mem_interval, timeout_s=args.timeout,
+                               log_root=args.log_dir)
                 runs.append(g)
                 for key in ('steps_per_s', 'real_time_factor', 'cpu_us_per_delivery',
                             'wall_total_s'):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -20,6 +21,7 @@ from typing import Any
 from vessel_formation import dds_profile
 from vessel_formation.bag import read_run_bag, recorded_wall_ns
 from vessel_formation.capacity import vm_hwm_mb
+from vessel_formation.cli.bench.logs import SCRIPT_LOG, failure_report
 from vessel_formation.cli.bench.memory import ProcessMemory
 from vessel_formation.cli.runs import RUN_FORMATION, graph_env
 from vessel_formation.scenario import load_scenario
@@ -36,6 +38,8 @@ MODE_FAMILY = {'in_process': 'in_process', 'in_process_rclpy': 'in_process',
                **dict.fromkeys(PROCESS_PER, 'multi_process')}
 #: large graphs (97 processes for N = 24) take long to discover each other on 2 cores
 STARTUP_TIMEOUT_S = 600.0
+#: a failed row's ``error`` keeps this many characters of the report, from its start
+ERROR_CHARS = 6000
 #: the sweep's default modes (``in_process_rclpy`` on request: slow at large N)
 DEFAULT_MODES = ('in_process', 'multi_process', 'multi_process_per_vessel',
                  'multi_process_per_group')
@@ -117,17 +121,25 @@ def dds_deliveries_per_step(scenario: Any, process_per: str, processes: int | No
 
 def graph_run(scenario_file: Path, duration: float | None, domain: int, *,
                mem_interval: float = 1.0, timeout_s: float = 10.0,
-               process_per: str = 'node') -> dict[str, Any]:
-    """One run of ``scripts/run_formation.sh`` (multi-process, recording on), measured."""
+               process_per: str = 'node', log_root: Path | None = None) -> dict[str, Any]:
+    """One run of ``scripts/run_formation.sh`` (multi-process, recording on), measured.
+
+    Every process's output goes to a directory of its own under ``log_root`` (default: the
+    temporary directory), removed when the run succeeds and kept when it fails: the error
+    names it and quotes the run's earliest warnings and errors (:mod:`.logs`)."""
     scenario = load_scenario(scenario_file).with_overrides(duration_s=duration)
+    if log_root is not None:
+        log_root.mkdir(parents=True, exist_ok=True)
+    log_dir = Path(tempfile.mkdtemp(prefix=f'vf_bench_{scenario.name}_{process_per}.',
+                                    dir=log_root))
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / 'bench'
         cmd = ['bash', str(RUN_FORMATION), str(scenario_file),
                '--duration', repr(scenario.duration_s), '--out', str(out),
                '--timeout', repr(timeout_s), '--process-per', process_per,
-               '--startup-timeout', repr(STARTUP_TIMEOUT_S)]
+               '--startup-timeout', repr(STARTUP_TIMEOUT_S), '--log-dir', str(log_dir)]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        errlog = Path(tmp) / 'stderr.txt'
+        errlog = log_dir / SCRIPT_LOG
         with open(errlog, 'w') as err, open(os.devnull, 'w') as devnull:
             t0, t0_ns = time.perf_counter(), time.time_ns()
             proc = subprocess.Popen(cmd, env=env(domain), stdout=devnull, stderr=err)
@@ -142,8 +154,8 @@ def graph_run(scenario_file: Path, duration: float | None, domain: int, *,
             wall = time.perf_counter() - t0
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         if proc.returncode != 0:
-            raise RuntimeError(f'run_formation.sh failed (exit {proc.returncode}):\n'
-                               f'{errlog.read_text()[-3000:]}')
+            raise RuntimeError(failure_report(log_dir, proc.returncode, wall))
+        shutil.rmtree(log_dir, ignore_errors=True)
         run = read_run_bag(out)
         first_ns, last_ns = recorded_wall_ns(out)
         run_phase = (last_ns - first_ns) / 1e9 if first_ns and last_ns and last_ns > first_ns \
@@ -329,14 +341,15 @@ def measure_sweep(args: Any, domain: int, work: Path,
                     if MODE_FAMILY[mode] == 'multi_process':
                         runs.append(graph_run(
                             path, None, domain, mem_interval=args.mem_interval,
-                            timeout_s=args.timeout, process_per=PROCESS_PER[mode]))
+                            timeout_s=args.timeout, process_per=PROCESS_PER[mode],
+                            log_root=args.log_dir))
                     else:
                         runs.append(worker('core' if mode == 'in_process' else 'rclpy',
                                             path, domain))
                 rows.append(graph_row(n, edges, mode, scenario, runs, scenario.name))
             except (RuntimeError, subprocess.TimeoutExpired) as err:
-                say(f'N = {n}, {mode} failed: {str(err).splitlines()[0]}')
+                say(f'N = {n}, {mode} failed: {err}')
                 rows.append({'n': n, 'mode': mode, 'scenario': scenario.name, 'edges': edges,
                              'steps_per_s': None, 'real_time_factor': None,
-                             'error': str(err)[-2000:]})
+                             'error': str(err)[:ERROR_CHARS]})
     return rows

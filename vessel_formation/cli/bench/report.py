@@ -100,8 +100,9 @@ def table(result: dict[str, Any], rows: dict[str, list[float]]) -> str:
         for r in sweep:
             mode = mode_of.get(r.get('variant', ''), r['mode'])
             if r.get('steps_per_s') is None:
-                lines.append(f"{r['n']:>3} {r['edges']:>5}  {mode:<25}   failed: "
-                             f"{r['error'].splitlines()[0][:50]}")
+                why = r['error'].splitlines() or ['']
+                lines.append(f"{r['n']:>3} {r['edges']:>5}  {mode:<25}   failed: {why[0]}")
+                lines += [f'{"":>12}{line.strip()}' for line in why[1:3]]
                 continue
             mem = (r['memory']['node_max_mb'] if 'memory' in r
                    else r.get('peak_rss_mb_per_node'))
