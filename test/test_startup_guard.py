@@ -71,12 +71,12 @@ def test_a_node_ended_by_its_guard_is_started_again_once(tmp_path: Path) -> None
     assert proc.stdout.split() == ['status', '0'], proc
     assert (tmp_path / 'v.once.log').read_text().split() == ['first', 'second']
     assert (tmp_path / 'v.fine.log').read_text().split() == ['fine']
-    assert proc.stderr.count('its start-up hung inside DDS') == 1, proc.stderr
+    assert proc.stderr.count('its start-up made no progress') == 1, proc.stderr
     assert 'failed' not in proc.stderr, proc.stderr
     proc = _nodes_script(tmp_path, "nodes_start /v/twice bash -c 'echo again; exit 14'\n")
     assert proc.stdout.split() == ['status', '1'], proc
     assert (tmp_path / 'v.twice.log').read_text().split() == ['again', 'again']
-    assert proc.stderr.count('its start-up hung inside DDS') == 1, proc.stderr
+    assert proc.stderr.count('its start-up made no progress') == 1, proc.stderr
     assert 't: /v/twice failed (exit 14; output: ' in proc.stderr, proc.stderr
 
 

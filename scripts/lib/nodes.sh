@@ -79,7 +79,7 @@ nodes_traps() {
 # space a '.', every ',' a '+' (/vessel_1/observer -> vessel_1.observer.log)
 nodes_log_file() {
   local name=${1#/}
-  name=${name//\//.} name=${name// /.} name=${name//,/+}
+  name=${name//\//.} name=${name// /.} name=${name//,/+} name=${name//--/}
   echo "$NODES_LOG_DIR/$name.log"
 }
 
@@ -111,7 +111,7 @@ nodes_restart() {
   for i in "${!nodes_pids[@]}"; do
     [[ ${nodes_pids[$i]} == "$1" ]] || continue
     ((nodes_restarted[i] == 0)) || return 1
-    echo "$NODES_PROG: ${nodes_names[$i]}: its start-up hung inside DDS and its guard ended it" \
+    echo "$NODES_PROG: ${nodes_names[$i]}: its start-up made no progress (hung inside DDS?) and its guard ended it" \
          "(exit $NODES_HUNG_EXIT); starting it again in ${NODES_RESTART_DELAY_S} s" >&2
     nodes_restarted[i]=1
     eval "nodes_spawn \"\${nodes_names[i]}\" \"\$NODES_RESTART_DELAY_S\" ${nodes_cmds[i]}"

@@ -112,7 +112,7 @@ EXIT_KILLED = 137
 
 MODES = ('lockstep', 'realtime')
 
-#: a node whose construction (creating its DDS endpoints) has not finished after this
+#: a node whose construction (creating its DDS endpoints) has made no progress for this
 #: fraction of ``startup_timeout_s`` (at least STARTUP_GUARD_MIN_S) is ended by its start-up
 #: guard (:func:`startup_guard`), exit EXIT_STARTUP_HUNG: Fast DDS 2.14 can deadlock there
 #: for good under load, and the whole run then waited for it (docs/performance.md, "N = 24
@@ -133,8 +133,10 @@ def enable_startup_guard() -> None:
 
 
 def startup_guard(startup_timeout_s: float | None) -> None:
-    """Arm the start-up guard for a node's construction (None: disarm it, once constructed);
-    nothing unless :func:`enable_startup_guard` was called.
+    """Arm the start-up guard for a node's construction, or arm it anew after progress (each
+    further endpoint created: a construction that makes progress is slow, not hung, and the
+    recorder's 4 N subscriptions take long under load); None: disarm it, once constructed.
+    Nothing unless :func:`enable_startup_guard` was called.
 
     A deadlock inside Fast DDS (a receive thread holding the discovery mutex while it waits
     for the event thread, which waits for that mutex: eProsima/Fast-DDS#6502) blocks the main
@@ -549,8 +551,10 @@ class EngineNode(Node):
         self._t_progress = self._t_start
         self._k_seen = self.engine.k
         self._make_outputs()
+        startup_guard(self.startup_timeout_s)    # progress: each stage gets the guard anew
         self._make_faults()
         self._make_inputs(batch_ms)
+        startup_guard(self.startup_timeout_s)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._make_barrier()
         self._held_due: float | None = None    # when a held-back message must go out [wall s]

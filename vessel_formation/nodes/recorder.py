@@ -199,6 +199,7 @@ class RecorderNode(Node):
             self.counts[name] = 0
             self.order[name] = StampOrder(window_ns)
             self.handlers[name] = self._callback(name)
+            startup_guard(self.startup_timeout_s)    # progress: a subscription made
             self.inputs.append(self.create_subscription(msg_type, name, self.handlers[name],
                                                         DATA_QOS, raw=True))
         self.writer.add_topic(SCENARIO_TOPIC, STRING, QosPreset.TRANSIENT_LOCAL)

@@ -84,7 +84,8 @@ def failure_report(log_dir: Path, returncode: int, wall_s: float, *,
         out.append(f'earliest warnings and errors ({len(lines)} of {total}):')
         out += [f'  {line}' for line in lines]
     if failed:
-        first = failed[0][0].lstrip('/').replace('/', '.').replace(' ', '.').replace(',', '+')
+        first = (failed[0][0].lstrip('/').replace('/', '.').replace(' ', '.')   # nodes.sh's
+                 .replace(',', '+').replace('--', ''))                    # file name
         own = untimed(logs.get(first, []), 5)
         if own:
             out.append(f'{failed[0][0]}, its untimed error lines:')
