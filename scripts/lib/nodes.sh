@@ -111,8 +111,9 @@ nodes_restart() {
   for i in "${!nodes_pids[@]}"; do
     [[ ${nodes_pids[$i]} == "$1" ]] || continue
     ((nodes_restarted[i] == 0)) || return 1
-    echo "$NODES_PROG: ${nodes_names[$i]}: its start-up made no progress (hung inside DDS?) and its guard ended it" \
-         "(exit $NODES_HUNG_EXIT); starting it again in ${NODES_RESTART_DELAY_S} s" >&2
+    echo "$NODES_PROG: ${nodes_names[$i]}: its start-up made no progress (hung inside" \
+         "DDS?) and its guard ended it (exit $NODES_HUNG_EXIT); starting it again in" \
+         "${NODES_RESTART_DELAY_S} s" >&2
     nodes_restarted[i]=1
     eval "nodes_spawn \"\${nodes_names[i]}\" \"\$NODES_RESTART_DELAY_S\" ${nodes_cmds[i]}"
     nodes_pids[i]=$!
@@ -133,7 +134,8 @@ nodes_wait() {
     keep=()
     for pid in "${live[@]}"; do [[ $pid == "${done_pid:-}" ]] || keep+=("$pid"); done
     live=("${keep[@]}")
-    if ((rc == NODES_HUNG_EXIT)) && nodes_restart "${done_pid:-}"; then
+    # a start-up that hung is tried again, unless the run failed already
+    if ((rc == NODES_HUNG_EXIT && failed == 0)) && nodes_restart "${done_pid:-}"; then
       live+=("$!")
       continue
     fi
