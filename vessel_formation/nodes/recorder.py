@@ -48,6 +48,7 @@ from vessel_formation.nodes.base import (
     run_finishers,
     run_node_count,
     scenario_digest,
+    startup_guard,
 )
 from vessel_formation.nodes.runner import EXIT_INTERRUPTED, run_node
 from vessel_formation.scenario import load_scenario
@@ -150,6 +151,7 @@ class RecorderNode(Node):
         self.startup_timeout_s = float(param('startup_timeout_s', STARTUP_TIMEOUT_S,
                                              'exit 3 if no publisher appears within this '
                                              'long [s, wall]'))
+        startup_guard(self.startup_timeout_s)    # disarmed once constructed (run_nodes)
         plan_file = param('plan_file', '', 'instead of scenario_file: a standalone replay\'s '
                           'plan (replay_plan): the topics to record, how many '
                           'messages each, and the bag\'s description')
@@ -215,6 +217,7 @@ class RecorderNode(Node):
             self.handlers[name] = self._callback(name)
             if (parse_topic(name) or ('',))[0] in bundled:
                 continue                      # taken from the bundles
+            startup_guard(self.startup_timeout_s)    # progress: a subscription made
             self.inputs.append(self.create_subscription(msg_type, name, self.handlers[name],
                                                         DATA_QOS, raw=True))
         #: topic id -> (topic, handler) of the bundled topics (wire.bundle's framing)
