@@ -20,7 +20,7 @@ FIELDS = ('nu', 'tau', 'tau_d', 'tau_hat', 'tau_applied', 'tau_profile')
 @pytest.mark.parametrize('layout', [['--process-per', 'vessel'],
                                     # the recorder in the second group process: the
                                     # simulators' further outputs (truth, applied wrench)
-                                    # reach it in process too
+                                    # reach it in process or, from the first, in bundles
                                     ['--process-per', 'group', '--processes', '2']])
 def test_graph_at_sea_equals_simulate_bit_for_bit(tmp_path: Path, ros_domain: int,
                                                   layout: list[str]) -> None:
