@@ -55,7 +55,6 @@ READY_TOPIC = '/vessel_formation/ready'
 #: another process's recorded topics in batches to the recorder (vessel_formation.wire.bundle;
 #: internal, not recorded)
 BUNDLE_TOPIC = '/vessel_formation/bundle'
-UINT8_MULTI_ARRAY = 'std_msgs/msg/UInt8MultiArray'
 CLOCK_TOPIC = '/clock'
 #: how long a node waits for the whole graph to connect by default [s, wall time]
 STARTUP_TIMEOUT_S = 30.0
