@@ -6,12 +6,15 @@ demand: the guard is tested against a main thread blocked in C while holding the
 is what the deadlock does, and the restart with stand-in commands."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
 import time
 from pathlib import Path
 from types import SimpleNamespace
+
+import pytest
 
 from vessel_formation.nodes.base import EXIT_STARTUP_HUNG, StartBarrier
 
@@ -78,6 +81,25 @@ def test_a_node_ended_by_its_guard_is_started_again_once(tmp_path: Path) -> None
     assert (tmp_path / 'v.twice.log').read_text().split() == ['again', 'again']
     assert proc.stderr.count('its start-up made no progress') == 1, proc.stderr
     assert 't: /v/twice failed (exit 14; output: ' in proc.stderr, proc.stderr
+
+
+def test_the_watchdog_stops_the_nodes_left_after_a_failure(tmp_path: Path) -> None:
+    """One node fails, another would run for ever: TIMEOUT_S + 15 s later the watchdog stops
+    it, names it and where every node's output is, and the run exits 1. (Its trap once had
+    an unbalanced quote: the script died of the USR1 and left the node running.)"""
+    pid_file = tmp_path / 'stuck.pid'
+    proc = _nodes_script(tmp_path, f'''
+        nodes_start /v/fails bash -c 'exit 3'
+        nodes_start /v/stuck bash -c 'echo $$ > {pid_file}; exec sleep 1000'
+    ''')
+    assert proc.returncode == 1 and 'status' not in proc.stdout, proc
+    assert 't: /v/fails failed (exit 3; output: ' in proc.stderr, proc.stderr
+    assert (f'nodes still running after a failure; stopping them: /v/stuck (the output of '
+            f'every node: {tmp_path})') in proc.stderr, proc.stderr
+    assert 'unexpected EOF' not in proc.stderr, proc.stderr
+    pid = int(pid_file.read_text())
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
 
 
 def test_a_start_up_that_does_not_connect_names_the_missing_nodes() -> None:

@@ -154,7 +154,7 @@ nodes_wait() {
       if ((failed == 0)); then
         failed=1
         trap 'echo "$NODES_PROG: nodes still running after a failure; stopping them:" \
-                   "$(nodes_alive)${NODES_LOG_DIR:+ (every node'"'"'s output: $NODES_LOG_DIR)}" >&2
+                   "$(nodes_alive)${NODES_LOG_DIR:+ (the output of every node: $NODES_LOG_DIR)}" >&2
               nodes_stop_all; rm -rf "$NODES_WORK"; exit 1' USR1
         # the subshell takes its sleep with it when stopped (no orphaned sleep left behind)
         ( trap 'kill "$sp" 2>/dev/null; exit 0' TERM
