@@ -236,10 +236,12 @@ def test_failure_report_names_the_log_dir_and_quotes_the_earliest_errors(tmp_pat
          'Timeout (0:02:30)!', 'error: something untimed')
     _log(tmp_path / 'recorder.log', '[ERROR] [1650.0] [recorder]: stopped: wrote x (0 messages)')
     _log(tmp_path / logs.SCRIPT_LOG,
-         'run_formation: /vessel_3/observer failed (exit 14; output: x)',
-         'run_formation: /vessel_1/observer failed (exit 3; output: y)',
+         f'run_formation: /vessel_3/observer failed (exit 14; output: '
+         f'{tmp_path / "vessel_3.observer.log"})',
+         f'run_formation: /vessel_1/observer failed (exit 3; output: '
+         f'{tmp_path / "vessel_1.observer.log"}): [ERROR] the graph did not connect',
          'run_formation: nodes still running after a failure; stopping them: recorder,/v/a '
-         '(every node\'s output: z)')
+         f'(the output of every node: {tmp_path})')
     text = logs.failure_report(tmp_path, 1, 612.0, earliest_count=2)
     lines = text.splitlines()
     assert str(tmp_path) in lines[0] and 'exit 1' in lines[0] and '612 s' in lines[0]

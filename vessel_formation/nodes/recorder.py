@@ -209,13 +209,14 @@ class RecorderNode(Node):
         #: in-process deliveries (nodes.base.link_in_process), the start-up check reads the rest
         self.handlers: dict[str, Callable[[bytes], None]] = {}
         self.inputs: list[Any] = []
+        from_bundles = {name for name in topics if (parse_topic(name) or ('',))[0] in bundled}
         for name, (type_name, _) in topics.items():
             msg_type = Odometry if type_name == ODOMETRY else WrenchStamped
             self.writer.add_topic(name, type_name)
             self.counts[name] = 0
             self.order[name] = StampOrder(window_ns)
             self.handlers[name] = self._callback(name)
-            if (parse_topic(name) or ('',))[0] in bundled:
+            if name in from_bundles:
                 continue                      # taken from the bundles
             startup_guard(self.startup_timeout_s)    # progress: a subscription made
             self.inputs.append(self.create_subscription(msg_type, name, self.handlers[name],
@@ -223,7 +224,7 @@ class RecorderNode(Node):
         #: topic id -> (topic, handler) of the bundled topics (wire.bundle's framing)
         self._bundled: dict[int, tuple[str, Callable[[bytes], None]]] = {
             i: (name, self.handlers[name]) for name, i in bundle_framing.topic_ids(
-                topics).items() if (parse_topic(name) or ('',))[0] in bundled}
+                topics).items() if name in from_bundles}
         self.bundle_sub = (self.create_subscription(UInt8MultiArray, BUNDLE_TOPIC,
                                                     self._on_bundle, DATA_QOS, raw=True)
                            if self.bundle_blocks else None)

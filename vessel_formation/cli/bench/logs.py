@@ -16,8 +16,9 @@ ROS_LINE = re.compile(r'^\[(WARN|ERROR|FATAL)\] \[(\d+(?:\.\d+)?)\] \[([^\]]*)\]
 #: lines without a time stamp that say why a process ended (the nodes' own ``error: ...``,
 #: the teardown guard's warning, a Python traceback or fatal error)
 UNTIMED = ('error:', 'warning:', 'Traceback', 'Fatal Python error')
-#: ``run_formation: <name> failed (exit <code>...`` (scripts/lib/nodes.sh)
-FAILED = re.compile(r'^run_formation: (.+?) failed \(exit (\d+)')
+#: ``run_formation: <name> failed (exit <code>; output: <its log file>)...``
+#: (scripts/lib/nodes.sh, which names the files)
+FAILED = re.compile(r'^run_formation: (.+?) failed \(exit (\d+)(?:; output: ([^)]*))?')
 STOPPED = re.compile(r'^run_formation: nodes still running after a failure; stopping them: '
                      r'([^ (]*)')
 #: quoted lines are cut to this many characters
@@ -66,7 +67,8 @@ def failure_report(log_dir: Path, returncode: int, wall_s: float, *,
     script = (log_dir / SCRIPT_LOG).read_text(encoding='utf-8', errors='replace').splitlines() \
         if (log_dir / SCRIPT_LOG).is_file() else []
     logs = node_logs(log_dir)
-    failed = [(m.group(1), int(m.group(2))) for m in map(FAILED.match, script) if m]
+    matches = [m for m in map(FAILED.match, script) if m]
+    failed = [(m.group(1), int(m.group(2))) for m in matches]
     stopped = next((m.group(1) for m in map(STOPPED.match, script) if m), '')
     out = [f'run_formation.sh failed (exit {returncode}) after {wall_s:.0f} s; every '
            f"process's output is kept in {log_dir}"]
@@ -83,10 +85,8 @@ def failure_report(log_dir: Path, returncode: int, wall_s: float, *,
     if lines:
         out.append(f'earliest warnings and errors ({len(lines)} of {total}):')
         out += [f'  {line}' for line in lines]
-    if failed:
-        first = (failed[0][0].lstrip('/').replace('/', '.').replace(' ', '.')   # nodes.sh's
-                 .replace(',', '+').replace('--', ''))                    # file name
-        own = untimed(logs.get(first, []), 5)
+    if failed and matches[0].group(3):
+        own = untimed(logs.get(Path(matches[0].group(3)).stem, []), 5)
         if own:
             out.append(f'{failed[0][0]}, its untimed error lines:')
             out += [f'  {line}' for line in own]
