@@ -151,7 +151,7 @@ def test_sigint_stops_every_node_and_leaves_a_valid_bag(tmp_path: Path, ros_doma
     env, tag = _tagged_env(ros_domain)
     out = tmp_path / 'cut'
     with _started([str(PAPER), '--duration', '600', '--out', str(out)], env, tag) as proc:
-        _wait_progress(ros_domain, proc, out=out)
+        _wait_progress(proc, out)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate()
     assert proc.returncode == 130, err[-3000:]
@@ -174,7 +174,7 @@ def test_sigint_with_the_recorder_in_a_group_process_leaves_a_complete_bag(
     out = tmp_path / 'cut'
     with _started([str(PAPER), '--duration', '600', '--out', str(out), '--process-per',
                    'group', '--processes', '2'], env, tag) as proc:
-        _wait_progress(ros_domain, proc, out=out)
+        _wait_progress(proc, out)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate()
     assert proc.returncode == 130, err[-3000:]
@@ -189,51 +189,47 @@ def test_sigint_with_the_recorder_in_a_group_process_leaves_a_complete_bag(
             assert np.array_equal(stamps, np.arange(stamps.size) * period_ns), v
 
 
-def _wait_started(out: Path, proc: subprocess.Popen) -> None:
-    """Block until the recorder's growing bag (``out``.partial-*) has taken a chunk of data, so
-    the graph is past its start barrier. A probe subscribing to a graph topic *during* start-up
-    can be counted by that topic's publisher in place of one of the run's own readers
-    (publishers count matched subscribers, not which ones), and the run may then start before
-    that reader is matched and lose its first sample (docs/performance.md, "The start-up
-    stall (resolved)"); the probes below join only once the run is going."""
-    first: dict[Path, int] = {}
+def _newest_stamp_s(out: Path, topic: str) -> float:
+    """The newest log time [s] (= header stamp) of ``topic`` in the complete chunks of the
+    run's growing bag (``out``.partial-*), 0 while there is none."""
+    from vessel_formation.bag import scan_mcap
+    from vessel_formation.errors import BagError
+
+    newest = 0
+    for f in out.parent.glob(f'{out.name}.partial-*/**/*.mcap'):
+        try:
+            scan = scan_mcap(f)
+        except BagError:                    # not yet past its magic bytes
+            continue
+        ids = {cid for cid, (name, *_) in scan.channels.items() if name == topic}
+        newest = max((t for cid, t, _ in scan.messages if cid in ids), default=newest)
+    return 1e-9 * newest
+
+
+def _run_failed(proc: subprocess.Popen, what: str) -> str:
+    """The message for a run that ended before ``what``, with the tail of its stderr."""
+    _, err = proc.communicate()
+    return f'the run ended (exit {proc.returncode}) before {what}:\n{err[-3000:]}'
+
+
+def _wait_progress(proc: subprocess.Popen, out: Path, stamp_s: float = 2.0) -> None:
+    """Block until /vessel_2/odom (a follower: the whole loop runs) has passed ``stamp_s`` in
+    the run's growing bag ``out``.
+
+    Watched in the bag, not by a probe on the run's domain: a participant that joins a running
+    graph makes every process do discovery work mid-run, and a probe that subscribes during
+    start-up can be counted by a publisher in place of one of the run's own readers (publishers
+    count matched subscribers, not which ones), so the run starts before that reader is matched
+    and loses its first sample (docs/performance.md, "The start-up stall (resolved)"). The
+    recorder closes a chunk about every second of log time, so this returns about a second
+    after the graph got there. No deadline of its own that assumes the machine's speed: the
+    test's time cap bounds it.
+    """
     while proc.poll() is None:
-        for f in out.parent.glob(f'{out.name}.partial-*/**/*.mcap'):
-            size = f.stat().st_size
-            if size > first.setdefault(f, size):
-                return
-        time.sleep(0.05)
-
-
-def _wait_progress(domain: int, proc: subprocess.Popen, stamp_s: float = 2.0,
-                   out: Path | None = None) -> None:
-    """Block until /vessel_2/odom (a follower: the whole loop runs) passes ``stamp_s``
-    (with ``out``, the run's bag, subscribing only once the run is past its start)."""
-    if out is not None:
-        _wait_started(out, proc)
-    import rclpy
-    from conftest import spin_until
-    from nav_msgs.msg import Odometry
-    from rclpy.executors import SingleThreadedExecutor
-
-    from vessel_formation.nodes.base import DATA_QOS
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node('progress_probe', context=ctx)
-    newest = [0.0]
-    node.create_subscription(Odometry, '/vessel_2/odom', lambda m: newest.__setitem__(
-        0, m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec), DATA_QOS)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    try:
-        # no deadline of its own that assumes the machine's speed: the test's time cap bounds it
-        ok = spin_until(ex, lambda: newest[0] >= stamp_s or proc.poll() is not None, 3600.0)
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        ctx.try_shutdown()
-    assert ok and proc.poll() is None, 'the run did not get going'
+        if _newest_stamp_s(out, '/vessel_2/odom') >= stamp_s:
+            return
+        time.sleep(0.2)
+    raise AssertionError(_run_failed(proc, f'/vessel_2/odom passed {stamp_s:g} s'))
 
 
 #: the longest a running paper graph leaves a node without its next input on the development
@@ -252,7 +248,7 @@ def test_killed_node_fails_the_run_with_a_report(tmp_path: Path, ros_domain: int
     env, tag = _tagged_env(ros_domain)
     with _started([str(PAPER), '--duration', '600', '--timeout', str(KILL_TIMEOUT_S), '--out',
                    str(tmp_path / 'k')], env, tag) as proc:
-        _wait_progress(ros_domain, proc, out=tmp_path / 'k')
+        _wait_progress(proc, tmp_path / 'k')
         victim = None
         for pid in _processes_with(tag):
             try:
@@ -283,7 +279,7 @@ def test_sigkilled_recorder_leaves_a_bag_that_bag_repair_restores(tmp_path: Path
     with _started([str(PAPER), '--duration', '600', '--timeout', str(KILL_TIMEOUT_S), '--out',
                    str(out)], env,
                   tag) as proc:
-        _wait_progress(ros_domain, proc, out=out)
+        _wait_progress(proc, out)
         # until the recorder has flushed a few chunks (the test's time cap bounds the wait)
         while proc.poll() is None and not any(
                 f.stat().st_size > 3_000_000 for f in tmp_path.glob('killed.partial-*/*/*.mcap')):
