@@ -337,7 +337,10 @@ def test_mismatched_scenario_digests_fail_fast_naming_both(tmp_path: Path,
     the nodes see each other's digest in the ready announcements and exit 2 naming both
     nodes, hosts and digests, long before the start-up timeout."""
     env = _local_env(ros_domain)
-    common = ['--startup-timeout', '600', '--timeout', '60']
+    # a node still starting when the others heard the mismatch and left never hears it: the
+    # script's watchdog stops it the input timeout + 15 s after the first failure, so a short
+    # input timeout (it plays no other part before the start) keeps the test short
+    common = ['--startup-timeout', '600', '--timeout', '5']
     a = subprocess.Popen(['bash', str(SCRIPT), str(PAPER), '--vessels', 'vessel_1',
                           '--remote-recorder', '--duration', '1', *common], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
