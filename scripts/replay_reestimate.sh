@@ -5,6 +5,7 @@
 #                                [--model VESSEL=PRESET|FILE ...] [--topic VESSEL:ROLE=TOPIC ...]
 #                                [--standalone] [--no-lag-compensation]
 #                                [--mode lockstep|realtime] [--rate-factor F] [--timeout S]
+#                                [--log-dir DIR]
 #
 # A bag that records its scenario with every topic on the scenario's sample grid (bags of
 # `simulate` or `run_formation.sh --out`) replays through the project's node graph: bag_player
@@ -17,15 +18,16 @@
 # default 1) with /clock, one standalone `observer` per vessel (use_sim_time) estimates, and
 # the recorder writes the played topics and /<v>/disturbance_estimate into BAG2, which
 # `report` reads. Stops every node on Ctrl-C/SIGTERM; exits non-zero if any node failed
-# (2: bad input, nothing started).
+# (2: bad input, nothing started). --log-dir DIR: each process's output (stdout and stderr)
+# in a file of its own there.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 
-usage() { sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,22p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 die() { echo "replay_reestimate: $*" >&2; exit 2; }
 
 bag="" observer="" out="" force=false mode=lockstep rate_factor=1.0 timeout=10 lag=""
-params=() mapping=() standalone=""
+params=() mapping=() standalone="" log_dir=""
 while (($#)); do
   case $1 in
     -h|--help) usage; exit 0 ;;
@@ -39,6 +41,7 @@ while (($#)); do
     --mode) mode=${2:?--mode needs a value}; shift 2 ;;
     --rate-factor) rate_factor=${2:?--rate-factor needs a value}; shift 2 ;;
     --timeout) timeout=${2:?--timeout needs a value}; shift 2 ;;
+    --log-dir) log_dir=${2:?--log-dir needs a value}; shift 2 ;;
     -*) die "unknown option $1 (see --help)" ;;
     *) if [[ -z $bag ]]; then bag=$1; elif [[ -z $observer ]]; then observer=$1
        else die "unexpected argument $1 (see --help)"; fi; shift ;;
@@ -64,6 +67,8 @@ case $bag_abs/ in "$out_abs"/*) die "$out: contains the input bag $bag" ;; esac
 
 # shellcheck source=scripts/lib/nodes.sh
 source "$ROOT/scripts/lib/nodes.sh"
+NODES_PROG=replay_reestimate
+[[ -z $log_dir ]] || log_dir="$(nodes_log_dir "$log_dir")" || exit 2
 nodes_env "$ROOT"
 
 work="$(mktemp -d "${TMPDIR:-/tmp}/replay_reestimate.XXXXXX")"
@@ -81,7 +86,7 @@ kind=${plan_lines[0]}
 vessel_list=("${plan_lines[@]:1}")
 ready=$(( ${#vessel_list[@]} + 2 ))           # the observers, the player and the recorder
 
-NODES_PROG=replay_reestimate NODES_WORK="$work"
+NODES_WORK="$work" NODES_LOG_DIR="$log_dir"
 nodes_traps
 
 if [[ $kind == graph ]]; then

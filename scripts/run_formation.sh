@@ -67,17 +67,14 @@ fi
 if [[ $remote_recorder == true && -n $out ]]; then
   die "--remote-recorder and --out exclude each other (the recorder runs where --out is given)"
 fi
-if [[ -n $log_dir ]]; then
-  mkdir -p -- "$log_dir" 2>/dev/null && [[ -w $log_dir ]] ||
-    die "--log-dir: $log_dir: cannot create or write to it"
-  log_dir="$(cd "$log_dir" && pwd -P)"
-fi
 if [[ $split == true && -z ${ROS_DOMAIN_ID:-} ]]; then   # else each host picks its own
   die "a split run (--vessels, --remote-recorder) needs ROS_DOMAIN_ID set, the same on every host"
 fi
 
 # shellcheck source=scripts/lib/nodes.sh
 source "$ROOT/scripts/lib/nodes.sh"
+NODES_PROG=run_formation
+[[ -z $log_dir ]] || log_dir="$(nodes_log_dir "$log_dir")" || exit 2
 user_range=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}   # before the shipped profile maps it
 nodes_env "$ROOT"
 
@@ -114,7 +111,7 @@ if [[ $split == true ]]; then   # say what this host starts and how it looks for
   echo "run_formation: split run, this host: $here; the rest joins from other hosts ($disc)" >&2
 fi
 
-NODES_PROG=run_formation NODES_WORK="$work" NODES_LOG_DIR="$log_dir"
+NODES_WORK="$work" NODES_LOG_DIR="$log_dir"
 nodes_traps
 
 rec_args=(-p "out:=$out")
@@ -142,7 +139,6 @@ failed=0
 nodes_wait "$timeout" || failed=1
 rm -rf "$work"
 if ((failed != 0)); then
-  [[ -n $log_dir ]] && echo "run_formation: every node's output is in $log_dir" >&2
   if [[ $split == true ]]; then
     echo "run_formation: this host ran part of a split run ($here); if its nodes gave up" \
       "waiting for the rest of the run, start it on the other hosts with the same scenario" \

@@ -230,12 +230,17 @@ def _env(domain: int) -> dict[str, str]:
 
 def test_replay_script_end_to_end_equals_offline_reestimate(short_bag: Path, tmp_path: Path,
                                                             ros_domain: int) -> None:
-    out = tmp_path / 'replayed'
+    out, logs = tmp_path / 'replayed', tmp_path / 'logs'
     proc = subprocess.run(['bash', str(SCRIPT), str(short_bag), 'ecdo', '--out', str(out),
-                           '--param', 'k0=7'], env=_env(ros_domain), capture_output=True,
+                           '--param', 'k0=7', '--log-dir', str(logs)], env=_env(ros_domain),
+                          capture_output=True,
                           text=True, timeout=graph_timeout(2.0, processes=True),
                           stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    # --log-dir: each process's output in its own file, none of it on the console
+    assert sorted(f.name for f in logs.iterdir()) == sorted(
+        ['bag_player.log', 'recorder.log', *(f'{v}.observer.log' for v in VESSELS)])
+    assert 'wrote' in (logs / 'recorder.log').read_text() and '[recorder]' not in proc.stderr
     offline = tmp_path / 'offline'
     assert reestimate.main([str(short_bag), '--observer', 'ecdo', '--param', 'k0=7',
                             '--out', str(offline), '--quiet']) == 0
@@ -260,7 +265,9 @@ def test_replay_script_bad_input_exits_2_before_starting_nodes(short_bag: Path,
              ([str(short_bag), 'tsmo', '--out', str(short_bag / 'x')], 'inside the input'),
              ([str(short_bag), 'warp_drive', '--out', str(tmp_path / 'o')], '--observer'),
              ([str(short_bag), 'tsmo', '--param', 'ke9=1', '--out', str(tmp_path / 'o')],
-              'ke9')]
+              'ke9'),
+             ([str(short_bag), 'tsmo', '--out', str(tmp_path / 'o'), '--log-dir',
+               str(short_bag / 'metadata.yaml' / 'logs')], 'cannot create or write to it')]
     for args, needle in cases:
         proc = subprocess.run(['bash', str(SCRIPT), *args], env=env, capture_output=True,
                               text=True, timeout=60, stdin=subprocess.DEVNULL)

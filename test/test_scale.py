@@ -387,7 +387,9 @@ def test_unknown_process_per_and_a_run_too_large_for_memory_start_nothing(
                           (['--process-per', 'vessel', '--recorder', 'group', '--out', str(out)],
                            '--recorder: only with --process-per group'),
                           (['--process-per', 'group', '--recorder', 'group'],
-                           '--recorder: needs the recorder on this host (--out)')):
+                           '--recorder: needs the recorder on this host (--out)'),
+                          (['--log-dir', str(PAPER / 'logs'), '--out', str(out)],
+                           f'--log-dir: {PAPER / "logs"}: cannot create or write to it')):
         bad = subprocess.run(['bash', str(SCRIPT), str(PAPER), *args], env=env,
                              capture_output=True, text=True, timeout=120)
         assert bad.returncode == 2 and problem in bad.stderr, (args, bad.stderr)

@@ -2,7 +2,7 @@
 # Process handling shared by scripts/run_formation.sh and scripts/replay_reestimate.sh.
 # Source it, call nodes_env ROOT, set NODES_PROG (message prefix) and NODES_WORK (a temp dir
 # removed at the end), optionally NODES_LOG_DIR (each node's output in a file of its own
-# there), then: nodes_traps; nodes_start NAME COMMAND...; nodes_wait TIMEOUT_S.
+# there: nodes_log_dir checks and makes it), then: nodes_traps; nodes_start NAME COMMAND...; nodes_wait TIMEOUT_S.
 
 nodes_pids=()
 nodes_names=()
@@ -33,6 +33,12 @@ nodes_env() {   # nodes_env ROOT: the project environment, discovery on this mac
   eval "$dds"
   export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"   # a run of its own by default
   export PYTHONUNBUFFERED=1
+}
+
+nodes_log_dir() {   # nodes_log_dir DIR: DIR made if missing and writable, its absolute
+  mkdir -p -- "$1" 2>/dev/null && [[ -w $1 ]] ||   # path on stdout; else exit 2 naming it
+    { echo "$NODES_PROG: --log-dir: $1: cannot create or write to it" >&2; exit 2; }
+  (cd "$1" && pwd -P)
 }
 
 nodes_stop_all() {   # TERM every node (and the node under each `ros2 run`), wait; KILL leftovers
@@ -165,5 +171,8 @@ nodes_wait() {
     fi
   done
   [[ -n $watchdog ]] && kill "$watchdog" 2>/dev/null
+  if ((failed != 0)) && [[ -n ${NODES_LOG_DIR:-} ]]; then
+    echo "$NODES_PROG: every node's output is in $NODES_LOG_DIR" >&2
+  fi
   return "$failed"
 }
