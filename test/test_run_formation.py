@@ -239,8 +239,12 @@ def _wait_progress(proc: subprocess.Popen, out: Path, stamp_s: float = 2.0) -> N
 #: The worst measured gap, rounded up, not the typical one: CI machines are slower.
 INPUT_GAP_S = 0.3
 #: the nodes' input timeout in the tests that kill a node: short, so the others give up soon,
-#: and SLOWNESS times the longest gap between inputs of a run that is fine
-KILL_TIMEOUT_S = SLOWNESS * INPUT_GAP_S
+#: and at least SLOWNESS times the longest gap between inputs of a run that is fine. It is
+#: the scripts' default (10 s), not SLOWNESS x INPUT_GAP_S = 6 s: with 6 s a CI run once
+#: ended (exit 1) before t = 2 s, before any kill, on a machine 1.5x slower than this one;
+#: the test kept no output then (it does now), so the cause was not seen, nor reproduced
+#: here in 16 runs under load
+KILL_TIMEOUT_S = max(SLOWNESS * INPUT_GAP_S, 10.0)
 
 
 @pytest.mark.timeout(graph_timeout(2.0, processes=True, extra_s=KILL_TIMEOUT_S + 30.0))
