@@ -206,12 +206,6 @@ def _newest_stamp_s(out: Path, topic: str) -> float:
     return 1e-9 * newest
 
 
-def _run_failed(proc: subprocess.Popen, what: str) -> str:
-    """The message for a run that ended before ``what``, with the tail of its stderr."""
-    _, err = proc.communicate()
-    return f'the run ended (exit {proc.returncode}) before {what}:\n{err[-3000:]}'
-
-
 def _wait_progress(proc: subprocess.Popen, out: Path, stamp_s: float = 2.0) -> None:
     """Block until /vessel_2/odom (a follower: the whole loop runs) has passed ``stamp_s`` in
     the run's growing bag ``out``.
@@ -229,7 +223,9 @@ def _wait_progress(proc: subprocess.Popen, out: Path, stamp_s: float = 2.0) -> N
         if _newest_stamp_s(out, '/vessel_2/odom') >= stamp_s:
             return
         time.sleep(0.2)
-    raise AssertionError(_run_failed(proc, f'/vessel_2/odom passed {stamp_s:g} s'))
+    _, err = proc.communicate()
+    raise AssertionError(f'the run ended (exit {proc.returncode}) before /vessel_2/odom passed '
+                         f'{stamp_s:g} s:\n{err[-3000:]}')
 
 
 #: the longest a running paper graph leaves a node without its next input on the development

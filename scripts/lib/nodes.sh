@@ -2,7 +2,8 @@
 # Process handling shared by scripts/run_formation.sh and scripts/replay_reestimate.sh.
 # Source it, call nodes_env ROOT, set NODES_PROG (message prefix) and NODES_WORK (a temp dir
 # removed at the end), optionally NODES_LOG_DIR (each node's output in a file of its own
-# there: nodes_log_dir checks and makes it), then: nodes_traps; nodes_start NAME COMMAND...; nodes_wait TIMEOUT_S.
+# there: nodes_log_dir checks and makes it), then: nodes_traps; nodes_start NAME COMMAND...;
+# nodes_wait TIMEOUT_S.
 
 nodes_pids=()
 nodes_names=()
