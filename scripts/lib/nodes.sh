@@ -82,8 +82,8 @@ nodes_traps() {
   trap 'nodes_on_signal SIGTERM 143' TERM
 }
 
-# the log file of node NAME under NODES_LOG_DIR: NAME without its leading /, every / and
-# space a '.', every ',' a '+' (/vessel_1/observer -> vessel_1.observer.log)
+# the log file of node NAME under NODES_LOG_DIR: NAME without its leading / and any '--',
+# every / and space a '.', every ',' a '+' (/vessel_1/observer -> vessel_1.observer.log)
 nodes_log_file() {
   local name=${1#/}
   name=${name//\//.} name=${name// /.} name=${name//,/+} name=${name//--/}
@@ -99,16 +99,13 @@ nodes_start() {   # nodes_start NAME COMMAND... : run COMMAND in the background;
   nodes_pids+=("$!")
 }
 
-nodes_spawn() {   # nodes_spawn NAME DELAY_S COMMAND...: in the background, after DELAY_S
-  local name=$1 delay=$2 log=/dev/stderr; shift 2
-  [[ -n ${NODES_LOG_DIR:-} ]] && log="$(nodes_log_file "$name")"
-  if [[ $delay == 0 ]]; then
-    if [[ -n ${NODES_LOG_DIR:-} ]]; then "$@" >>"$log" 2>&1 & else "$@" & fi
-  elif [[ -n ${NODES_LOG_DIR:-} ]]; then
-    ( sleep "$delay"; exec "$@" ) >>"$log" 2>&1 &
-  else
-    ( sleep "$delay"; exec "$@" ) &
-  fi
+nodes_spawn() {   # nodes_spawn NAME DELAY_S COMMAND...: in the background (its pid in $!,
+  local name=$1 delay=$2; shift 2   # the command's own once it runs), after DELAY_S
+  (
+    [[ -z ${NODES_LOG_DIR:-} ]] || exec >>"$(nodes_log_file "$name")" 2>&1
+    [[ $delay == 0 ]] || sleep "$delay"
+    exec "$@"
+  ) &
 }
 
 # Start the node whose process PID ended with NODES_HUNG_EXIT again (once), after
